@@ -10,10 +10,21 @@ from __future__ import annotations
 
 import importlib
 
-from planner.solvers import *  # noqa: F403  (the engine's public names)
-from planner.solvers import __all__ as _solver_names
+from planner.solvers import (
+    GraphOptions,
+    PolicyIterationOptions,
+    SolveResult,
+    SolveStats,
+    ValueIterationOptions,
+    bellman_residual,
+    greedy_policy,
+    policy_iteration,
+    solve,
+    value_iteration,
+)
 
-__all__ = list(_solver_names)
+__all__ = ["solve", "SolveResult", "SolveStats", "GraphOptions", "PolicyIterationOptions", "ValueIterationOptions",
+           "bellman_residual", "greedy_policy", "policy_iteration", "value_iteration"]
 
 # name -> module of the upper floors, imported on first use.
 _LAZY: dict[str, str] = {
@@ -46,5 +57,8 @@ _LAZY: dict[str, str] = {
 def __getattr__(name: str):
     module = _LAZY.get(name)
     if module is None:
+        solvers = importlib.import_module("planner.solvers")
+        if name in getattr(solvers, "__all__", ()):
+            return getattr(solvers, name)
         raise AttributeError(f"module 'planner' has no attribute {name!r}")
     return getattr(importlib.import_module(module), name)
