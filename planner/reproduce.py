@@ -214,7 +214,7 @@ def scara_figures(planner, out: Path, *, simulator=None, refine: bool = True, na
         refined = replay = None
         if refine:
             try:
-                from planner.commands.plan import refine_plan
+                from planner.plan_refine import refine_plan
 
                 refined, replay = refine_plan(plan, config)
             except ImportError as exc:  # refinement not installed: the figure is still drawn
@@ -338,7 +338,7 @@ def run_reproduce(options: ReproduceOptions | None = None) -> dict[str, Any]:
              "same_cells_as_plan": [list(c) for c in ex.cells] == [list(c) for c in figs[name]["plan"].cell_indices]}
         ref, rp = figs[name]["refined"], figs[name]["replay"]
         if ref is not None:
-            from planner.commands.plan import refined_json
+            from planner.plan_refine import refined_json
 
             d["refined"] = refined_json(ref, rp)
         res["execution"][name] = d

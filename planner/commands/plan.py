@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-__all__ = ["register", "run", "parse_start", "refine_plan", "refined_json", "scara_config"]
+__all__ = ["register", "run", "parse_start"]
 
 
 def parse_start(text: str) -> dict[str, float] | tuple[int, ...] | int:
@@ -49,44 +49,9 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def refine_plan(plan, config):
-    """Refine a SCARA plan's peg path with CasADi and replay it in Drake: ``(RefineResult, ReplayResult or None)``."""
-    from planner.refine import refine_path, validate_in_drake
-
-    names = list(plan.coordinate_names)
-    if "x" not in names or "y" not in names:
-        raise ValueError("--refine needs a model with x and y coordinates (the SCARA model)")
-    ix, iy = names.index("x"), names.index("y")
-    waypoints = [(c[ix], c[iy]) for c in plan.cells]
-    result = refine_path(waypoints, config=config)
-    replay = validate_in_drake(result, config=config) if result.success else None
-    return result, replay
-
-
-def refined_json(result, replay) -> dict:
-    """The ``refined`` object of ``stmplan plan --json --refine``."""
-    out = {"success": bool(result.success), "duration": float(result.duration),
-           "min_clearance": float(result.min_clearance), "iterations": int(result.iterations),
-           "solve_seconds": float(result.solve_seconds), "status": str(result.status)}
-    if replay is not None:
-        out.update(replay_max_deviation=float(replay.max_deviation), replay_contact=bool(replay.contact),
-                   replay_min_clearance=float(replay.min_clearance))
-    else:
-        out.update(replay_max_deviation=None, replay_contact=None, reason=str(result.reason))
-    return out
-
-
-def scara_config(model):
-    """The SCARA configuration recorded in the model's provenance."""
-    from models.scara.extract import config_from_meta
-
-    if "config" not in model.meta:
-        raise ValueError("--refine needs a SCARA model file (its meta holds the plant configuration)")
-    return config_from_meta(model.meta)
-
-
 def run(args) -> int:
     from planner.api import Planner, PlannerOptions
+    from planner.plan_refine import refine_plan, refined_json, scara_config
 
     planner = Planner.from_file(args.model, PlannerOptions(method=args.method, reduce=args.reduce))
     outputs = []
