@@ -7,7 +7,10 @@ A model is a stochastic shortest-path problem over ``n_states`` states and
   ``i * n_actions + u`` is the distribution :math:`p_{i\cdot}(u)`;
 * ``cost`` -- ``(n_states, n_actions)`` expected stage cost
   :math:`\sum_j p_{ij}(u) g(i, u, j)`, finite and non-negative;
-* ``terminal`` -- ``(n_states,)`` bool; terminal rows are cost-free self loops.
+* ``terminal`` -- ``(n_states,)`` bool; terminal rows are cost-free self loops;
+* ``enabled`` -- ``(n_states, n_actions)`` bool, the control set :math:`U(i)` of
+  each state (default: every action everywhere). The row of a disabled action
+  is empty in ``P`` (and ``counts``) and its cost is 0.
 
 States are cells of a :class:`~models.grid.StateGrid`; ``cells[i]`` is the
 flat grid cell of state ``i``.
@@ -110,6 +113,11 @@ class TransitionModel:
         Sample counts of a learned model, shape of ``P``.
     meta : mapping, optional
         JSON-serialisable provenance.
+    enabled : bool array, shape (n_states, n_actions), optional
+        The control set :math:`U(i)`: ``enabled[i, u]`` says whether action ``u``
+        may be taken in state ``i``. Default (``None``): every action everywhere.
+        Rows of disabled actions must be empty in ``P`` and ``counts``; their cost
+        is ignored (stored as 0). Every non-terminal state needs one enabled action.
 
     Raises
     ------
@@ -125,6 +133,7 @@ class TransitionModel:
     terminal: np.ndarray
     counts: sp.csr_matrix | None = None
     meta: Mapping[str, Any] = field(default_factory=dict)
+    enabled: np.ndarray | None = None
     _cell_order: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -178,6 +187,22 @@ class TransitionModel:
                 i = int(np.flatnonzero(notbool)[0])
                 raise ModelError(f"terminal must be boolean; state {i} {self.state_label(i)} has {terminal[i].item()!r}")
             terminal = terminal.astype(bool)
+        if self.enabled is None:
+            enabled = np.ones((n, m), dtype=bool)
+        else:
+            enabled = _as_real_array(self.enabled, "enabled", None)
+            if enabled.shape != (n, m):
+                raise ModelError(f"enabled must have shape (n_states, n_actions) = {(n, m)}, got {enabled.shape}")
+            if enabled.dtype != bool:
+                notbool = ~((enabled == 0) | (enabled == 1))
+                if notbool.any():
+                    i, u = np.argwhere(notbool)[0]
+                    raise ModelError(f"enabled must be boolean; state {i} {self.state_label(i)} action {u} "
+                                     f"({actions[u]!r}) has {enabled[i, u].item()!r}")
+                enabled = enabled.astype(bool)
+            if not enabled.all():
+                cost = np.where(enabled, cost, 0.0)  # the cost of a disabled action is ignored
+        object.__setattr__(self, "enabled", _readonly(enabled))
         object.__setattr__(self, "cost", _readonly(cost))
         object.__setattr__(self, "terminal", _readonly(terminal))
         if self.counts is not None:
@@ -200,7 +225,7 @@ class TransitionModel:
     def __reduce__(self):
         # The meta mapping proxy does not pickle; rebuild (and revalidate) from plain fields.
         return (_rebuild, (self.grid, self.cells, self.actions, self.P, self.cost, self.terminal, self.counts,
-                           dict(self.meta)))
+                           dict(self.meta), None if self.all_enabled else self.enabled))
 
     # ------------------------------------------------------------------ checks
     @staticmethod
@@ -213,6 +238,20 @@ class TransitionModel:
 
     def _validate(self) -> None:
         P, cost = self.P, self.cost
+        on = self.enabled.ravel()
+        if not self.all_enabled:
+            free = ~self.enabled.any(axis=1) & ~self.terminal
+            if free.any():
+                i = int(np.flatnonzero(free)[0])
+                raise ModelError(f"state {i} {self.state_label(i)} is not terminal but has no enabled action")
+            for what, mat in (("P", P), ("counts", self.counts)):
+                if mat is None:
+                    continue
+                filled = ~on & (np.diff(mat.indptr) > 0)
+                if filled.any():
+                    row = int(np.flatnonzero(filled)[0])
+                    raise ModelError(f"{self._where(row)} is disabled but its row of {what} has "
+                                     f"{int(np.diff(mat.indptr)[row])} entries; a disabled action's row must be empty")
         bad = ~np.isfinite(P.data)
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
@@ -224,7 +263,7 @@ class TransitionModel:
             raise ModelError(f"P has a negative probability {float(P.data[k])!r} at {self._where(self._row_of(P, k))} "
                              f"-> state {int(P.indices[k])}")
         sums = np.asarray(P.sum(axis=1)).ravel()
-        off = np.abs(sums - 1.0) > ROW_SUM_TOL
+        off = (np.abs(sums - 1.0) > ROW_SUM_TOL) & on
         if off.any():
             row = int(np.flatnonzero(off)[0])
             raise ModelError(f"probabilities of {self._where(row)} sum to {float(sums[row])!r}, not 1")
@@ -242,7 +281,7 @@ class TransitionModel:
                 raise ModelError(f"terminal {self._where(term[k] * self.n_actions + u)} has cost {float(c[k, u])!r}, not 0")
             rows = (term[:, None] * self.n_actions + np.arange(self.n_actions)).ravel()
             diag = np.asarray(P[rows, np.repeat(term, self.n_actions)]).ravel()
-            notloop = np.abs(diag - 1.0) > ROW_SUM_TOL
+            notloop = (np.abs(diag - 1.0) > ROW_SUM_TOL) & on[rows]
             if notloop.any():
                 row = int(rows[np.flatnonzero(notloop)[0]])
                 raise ModelError(f"terminal {self._where(row)} is not absorbing "
@@ -276,8 +315,16 @@ class TransitionModel:
 
     @property
     def is_deterministic(self) -> bool:
-        """Whether every row of ``P`` has a single successor."""
-        return bool(np.all(np.diff(self.P.indptr) == 1))
+        """Whether every enabled row of ``P`` has a single successor."""
+        nnz = np.diff(self.P.indptr)
+        if self.all_enabled:
+            return bool(np.all(nnz == 1))
+        return bool(np.all(nnz[self.enabled.ravel()] == 1))
+
+    @property
+    def all_enabled(self) -> bool:
+        """Whether every action is enabled in every state (no state-dependent control sets)."""
+        return bool(self.enabled.all())
 
     def state_label(self, i: int) -> str:
         """``(name=value, ...)`` of state ``i`` for messages."""
@@ -331,11 +378,19 @@ class TransitionModel:
             raise ModelError(f"policy must have shape (n_states,) = {(self.n_states,)}, got {mu.shape}")
         if not np.issubdtype(mu.dtype, np.integer):
             raise ModelError(f"policy must hold action indices, got dtype {mu.dtype}")
-        mu = np.where(self.terminal, 0, mu).astype(np.int64)
+        # At terminal states the action is ignored: take the first enabled one (0 when all are).
+        first = np.argmax(self.enabled, axis=1) if not self.all_enabled else 0
+        mu = np.where(self.terminal, first, mu).astype(np.int64)
         bad = (mu < 0) | (mu >= self.n_actions)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise ModelError(f"policy at state {i} {self.state_label(i)} is {int(policy[i])}, outside 0..{self.n_actions - 1}")
+        if not self.all_enabled:
+            off = ~self.enabled[np.arange(self.n_states), mu] & ~self.terminal
+            if off.any():
+                i = int(np.flatnonzero(off)[0])
+                raise ModelError(f"policy at state {i} {self.state_label(i)} picks action {int(mu[i])} "
+                                 f"({self.actions[mu[i]]!r}), which is disabled there")
         return mu
 
     # ---------------------------------------------------------- model algebra
@@ -358,6 +413,12 @@ class TransitionModel:
         -------
         J : float array, shape (n_states,)
 
+        Raises
+        ------
+        ModelError
+            A policy of the wrong shape or type, or one that picks an action
+            outside the state's control set (the message names state and action).
+
         Examples
         --------
         >>> from models.maze import paper_maze
@@ -369,7 +430,7 @@ class TransitionModel:
         none = np.zeros(self.n_states, dtype=bool)
         if mu.shape == (self.n_states,) and np.issubdtype(mu.dtype, np.integer):
             none = (mu == -1) & ~self.terminal
-            mu = np.where(none, 0, mu)
+            mu = np.where(none, np.argmax(self.enabled, axis=1) if not self.all_enabled else 0, mu)
         P_mu, g_mu = self.policy_matrix(mu)
         if none.any():  # no out-edges: these states cannot reach the terminal set
             P_mu = (sp.diags((~none).astype(float)) @ P_mu).tocsr()
@@ -395,7 +456,8 @@ class TransitionModel:
     def q_values(self, J: np.ndarray) -> np.ndarray:
         """``Q[i, u] = cost[i, u] + sum_j p_ij(u) J[j]``, shape ``(n_states, n_actions)``.
 
-        ``inf`` entries of ``J`` propagate only where reached with positive probability.
+        ``inf`` entries of ``J`` propagate only where reached with positive probability;
+        ``Q = inf`` at disabled actions of non-terminal states.
         """
         J = _as_real_array(J, "J", np.float64)
         if J.shape != (self.n_states,):
@@ -410,6 +472,8 @@ class TransitionModel:
             hit = self.P @ (~fin).astype(float)
             EJ = np.where(hit > 0, np.inf, EJ)
         Q = self.cost + EJ.reshape(self.n_states, self.n_actions)
+        if not self.all_enabled:
+            Q[~self.enabled] = np.inf
         Q[self.terminal] = 0.0
         return Q
 
@@ -424,6 +488,7 @@ class TransitionModel:
         coordinates: Mapping[str, Sequence[float]] | None = None,
         actions: Sequence[str] | None = None,
         meta: Mapping[str, Any] | None = None,
+        enabled=None,
     ) -> TransitionModel:
         """Model from plain arrays.
 
@@ -442,6 +507,9 @@ class TransitionModel:
             Default ``"0", "1", ...``.
         meta : mapping, optional
             JSON-serialisable provenance.
+        enabled : bool array (n_states, n_actions), optional
+            The control sets :math:`U(i)` (default: every action everywhere); rows of
+            disabled actions must be empty (all zero) in ``P``.
 
         Raises
         ------
@@ -495,12 +563,14 @@ class TransitionModel:
         names = tuple(actions) if actions is not None else tuple(str(u) for u in range(m))
         if len(names) != m:
             raise ModelError(f"{len(names)} action names given for {m} actions (cost has {m} columns)")
-        return cls(grid, np.arange(n), names, Pm, cost, np.asarray(terminal), meta={} if meta is None else meta)
+        return cls(grid, np.arange(n), names, Pm, cost, np.asarray(terminal), meta={} if meta is None else meta,
+                   enabled=enabled)
 
     def replace(self, **changes: Any) -> TransitionModel:
         """A copy with some fields replaced (validated again)."""
         fields = dict(grid=self.grid, cells=self.cells, actions=self.actions, P=self.P, cost=self.cost,
-                      terminal=self.terminal, counts=self.counts, meta=copy.deepcopy(dict(self.meta)))
+                      terminal=self.terminal, counts=self.counts, meta=copy.deepcopy(dict(self.meta)),
+                      enabled=None if self.all_enabled else self.enabled)
         fields.update(changes)
         return TransitionModel(**fields)
 
@@ -520,15 +590,16 @@ class TransitionModel:
     def __repr__(self) -> str:
         return (f"TransitionModel(n_states={self.n_states}, n_actions={self.n_actions}, "
                 f"coordinates={list(self.coordinate_names)}, terminal={int(self.terminal.sum())}, "
-                f"deterministic={self.is_deterministic}, counts={self.counts is not None})")
+                f"deterministic={self.is_deterministic}, counts={self.counts is not None}"
+                + ("" if self.all_enabled else f", enabled={int(self.enabled.sum())}/{self.enabled.size}") + ")")
 
 
-def _rebuild(grid, cells, actions, P, cost, terminal, counts, meta) -> TransitionModel:
-    return TransitionModel(grid, cells, actions, P, cost, terminal, counts=counts, meta=meta)
+def _rebuild(grid, cells, actions, P, cost, terminal, counts, meta, enabled=None) -> TransitionModel:
+    return TransitionModel(grid, cells, actions, P, cost, terminal, counts=counts, meta=meta, enabled=enabled)
 
 
 def models_equal(a: TransitionModel, b: TransitionModel) -> bool:
-    """Whether two models hold identical data: grid, cells, actions, arrays (bit for bit), counts and meta.
+    """Whether two models hold identical data: grid, cells, actions, arrays (bit for bit), enabled, counts and meta.
 
     ``TransitionModel`` compares by identity (``==`` is ``is``); this is the value comparison,
     e.g. for file round trips. Index dtypes of the sparse matrices are ignored, their values are not.
@@ -550,7 +621,7 @@ def models_equal(a: TransitionModel, b: TransitionModel) -> bool:
                 and same(x.indptr, y.indptr, check_dtype=False))
 
     return (a.grid == b.grid and a.actions == b.actions and same(a.cells, b.cells) and same(a.cost, b.cost)
-            and same(a.terminal, b.terminal) and same_csr(a.P, b.P) and same_csr(a.counts, b.counts)
+            and same(a.terminal, b.terminal) and same(a.enabled, b.enabled) and same_csr(a.P, b.P) and same_csr(a.counts, b.counts)
             and json.dumps(dict(a.meta), sort_keys=True) == json.dumps(dict(b.meta), sort_keys=True))
 
 

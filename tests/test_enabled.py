@@ -1,0 +1,141 @@
+"""State-dependent control sets U(i): the ``enabled`` mask of TransitionModel."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from models.errors import ModelError
+from models.maze import paper_maze
+from models.transition import TransitionModel, models_equal
+
+
+def masked_model() -> TransitionModel:
+    """Three states, two actions; state 0 may only take ``b`` (cost 3, to 2), state 1 only ``a``.
+
+    Hand solution: J0 = 3 (0 -b-> 2); state 1 -a-> 0 or 2 w.p. 0.5 each at cost 1, so J1 = 1 + 0.5 J0 = 2.5.
+    """
+    # rows i * 2 + u
+    P = sp.csr_matrix(np.array([
+        [0.0, 0.0, 0.0],  # 0 a: disabled
+        [0.0, 0.0, 1.0],  # 0 b
+        [0.5, 0.0, 0.5],  # 1 a
+        [0.0, 0.0, 0.0],  # 1 b: disabled
+        [0.0, 0.0, 1.0],  # 2 a (terminal)
+        [0.0, 0.0, 1.0],  # 2 b (terminal)
+    ]))
+    cost = np.array([[7.0, 3.0], [1.0, 9.0], [0.0, 0.0]])
+    enabled = np.array([[False, True], [True, False], [True, True]])
+    return TransitionModel.from_arrays(P, cost, [False, False, True], actions=["a", "b"], enabled=enabled)
+
+
+def test_default_is_all_enabled_and_unchanged():
+    m = paper_maze()
+    assert m.enabled.shape == (m.n_states, m.n_actions) and m.enabled.all() and m.all_enabled
+    assert not m.enabled.flags.writeable
+    same = m.replace(enabled=np.ones((m.n_states, m.n_actions), dtype=bool))
+    assert models_equal(m, same)
+    assert m.P.data.tobytes() == same.P.data.tobytes() and m.cost.tobytes() == same.cost.tobytes()
+
+
+def test_disabled_cost_is_ignored_and_evaluation_honours_the_mask():
+    m = masked_model()
+    assert not m.all_enabled
+    assert m.cost[0, 0] == 0.0 and m.cost[1, 1] == 0.0  # stored as 0
+    J = m.evaluate_policy(np.array([1, 0, -1]))
+    np.testing.assert_allclose(J, [3.0, 2.5, 0.0])
+    Q = m.q_values(J)
+    assert Q[0, 0] == np.inf and Q[1, 1] == np.inf
+    np.testing.assert_allclose([Q[0, 1], Q[1, 0]], [3.0, 2.5])
+    assert np.all(Q[2] == 0.0)
+    P_mu, g_mu = m.policy_matrix(np.array([1, 0, 0]))
+    np.testing.assert_allclose(g_mu, [3.0, 1.0, 0.0])
+    assert P_mu.shape == (3, 3)
+    assert m.is_deterministic is False
+    assert "enabled=4/6" in repr(m)
+
+
+def test_policy_on_a_disabled_action_is_an_error_naming_state_and_action():
+    m = masked_model()
+    with pytest.raises(ModelError, match=r"state 0 .* action 0 \('a'\), which is disabled"):
+        m.evaluate_policy(np.array([0, 0, 0]))
+    with pytest.raises(ModelError, match=r"state 1 .* action 1 \('b'\)"):
+        m.policy_matrix(np.array([1, 1, 0]))
+
+
+def test_hopeless_marker_on_masked_state():
+    m = masked_model()
+    J = m.evaluate_policy(np.array([1, -1, -1]))
+    assert J[1] == np.inf and J[0] == 3.0
+
+
+def test_disabled_row_with_entries_is_an_error():
+    m = masked_model()
+    bad = m.enabled.copy()
+    bad[1, 0] = False  # state 1's action a has entries
+    bad[1, 1] = True
+    with pytest.raises(ModelError, match=r"state 1 .* action 0 \('a'\) is disabled but its row of P has 2 entries"):
+        m.replace(enabled=bad)
+
+
+def test_non_terminal_state_without_actions_is_an_error():
+    m = masked_model()
+    P = m.P.tolil()
+    P[2, :] = 0  # empty state 1's only row
+    bad = m.enabled.copy()
+    bad[1, 0] = False
+    with pytest.raises(ModelError, match=r"state 1 .* not terminal but has no enabled action"):
+        m.replace(P=P.tocsr(), enabled=bad)
+
+
+def test_enabled_validation_shape_and_type():
+    m = masked_model()
+    with pytest.raises(ModelError, match=r"enabled must have shape"):
+        m.replace(enabled=np.ones((3, 3), dtype=bool))
+    with pytest.raises(ModelError, match=r"enabled must be boolean; state 0 .* action 0"):
+        m.replace(enabled=np.array([[2, 1], [1, 0], [1, 1]]))
+    with pytest.raises(ModelError, match=r"enabled must hold real numbers"):
+        m.replace(enabled=np.array([["x", "y"]] * 3))
+
+
+def test_enabled_row_must_sum_to_one_but_disabled_rows_are_free():
+    m = masked_model()
+    P = m.P.tolil()
+    P[1, 2] = 0.5  # state 0 action b sums to 0.5
+    with pytest.raises(ModelError, match=r"state 0 .* action 1 \('b'\) sum to 0.5"):
+        m.replace(P=P.tocsr())
+
+
+def test_counts_rows_of_disabled_actions_must_be_empty():
+    m = masked_model()
+    counts = sp.csr_matrix((m.P != 0).astype(float))
+    ok = m.replace(counts=counts)
+    assert ok.counts.nnz == m.P.nnz
+    bad = counts.tolil()
+    bad[0, 1] = 3.0
+    with pytest.raises(ModelError, match=r"state 0 .* action 0 \('a'\) is disabled but its row of counts"):
+        m.replace(counts=bad.tocsr())
+
+
+def test_pickle_and_models_equal_keep_the_mask():
+    m = masked_model()
+    m2 = pickle.loads(pickle.dumps(m))
+    assert models_equal(m, m2)
+    np.testing.assert_array_equal(m2.enabled, m.enabled)
+    other = m.replace(enabled=np.ones((3, 2), dtype=bool), P=sp.csr_matrix(np.array([
+        [0, 0, 1.0], [0, 0, 1.0], [0.5, 0, 0.5], [0, 0, 1.0], [0, 0, 1.0], [0, 0, 1.0]])))
+    assert not models_equal(m, other)
+
+
+def test_terminal_state_may_disable_actions():
+    m = masked_model()
+    en = m.enabled.copy()
+    en[2, 0] = False
+    P = m.P.tolil()
+    P[4, :] = 0
+    t = m.replace(P=P.tocsr(), enabled=en)
+    np.testing.assert_allclose(t.evaluate_policy(np.array([1, 0, 0])), [3.0, 2.5, 0.0])
+    assert np.all(t.q_values(np.array([3.0, 2.5, 0.0]))[2] == 0.0)
