@@ -30,7 +30,7 @@ from models.errors import ModelError
 from models.scara.config import ScaraConfig
 
 __all__ = ["forward", "inverse", "jacobian", "mass_matrix", "damping_matrix", "nominal_pose",
-           "link_points", "task_velocity", "UnreachableError"]
+           "arm_points", "link_points", "peg_positions", "task_velocity", "UnreachableError"]
 
 
 class UnreachableError(ModelError):
@@ -44,16 +44,31 @@ def _q(q) -> np.ndarray:
     return q
 
 
+def arm_points(config: ScaraConfig, q) -> np.ndarray:
+    """Positions of the base (joint 1), joint 2, joint 3 and the peg centre for joint angles ``q``.
+
+    The one forward kinematics of the arm (numpy): ``q`` of shape ``(3,)`` gives ``(4, 2)``,
+    ``(n, 3)`` gives ``(n, 4, 2)``.
+    """
+    q = np.asarray(q, dtype=float)
+    if q.shape[-1:] != (3,) or q.ndim > 2:
+        raise ModelError(f"joint angles must have shape (3,) or (n, 3), got {q.shape}")
+    a = np.cumsum(q, axis=-1)
+    lengths = np.asarray(config.arm.link_lengths, dtype=float)
+    base = np.asarray(config.arm.base, dtype=float)
+    steps = np.stack([lengths * np.cos(a), lengths * np.sin(a)], axis=-1)  # (..., 3 links, 2)
+    pts = base + np.cumsum(steps, axis=-2)
+    return np.concatenate([np.broadcast_to(base, pts[..., :1, :].shape), pts], axis=-2)
+
+
 def link_points(config: ScaraConfig, q) -> np.ndarray:
     """Positions of joint 1, joint 2, joint 3 and the peg centre, shape ``(4, 2)``."""
-    q = _q(q)
-    l1, l2, l3 = config.arm.link_lengths
-    a = np.cumsum(q)
-    pts = np.empty((4, 2))
-    pts[0] = config.arm.base
-    for k, ln in enumerate((l1, l2, l3)):
-        pts[k + 1] = pts[k] + ln * np.array([np.cos(a[k]), np.sin(a[k])])
-    return pts
+    return arm_points(config, _q(q))
+
+
+def peg_positions(config: ScaraConfig, q) -> np.ndarray:
+    """Peg centres ``(n, 2)`` of joint angles ``q`` ``(n, 3)`` (or ``(3,)``)."""
+    return arm_points(config, np.atleast_2d(np.asarray(q, dtype=float)))[:, 3]
 
 
 def forward(config: ScaraConfig, q) -> np.ndarray:

@@ -40,7 +40,7 @@ from models.errors import ModelError
 from models.scara import kinematics
 from models.scara.config import CONTROL_NAMES, ScaraConfig, control_deltas, wall_rectangles
 
-__all__ = ["ScaraSimulator", "StepOutcome", "SimulationError", "drake_version"]
+__all__ = ["ScaraSimulator", "StepOutcome", "SimulationError", "build_arm_plant", "drake_version"]
 
 
 class SimulationError(ModelError):
@@ -119,43 +119,9 @@ class ScaraSimulator:
     def __init__(self, config: ScaraConfig | None = None) -> None:
         self.config = ScaraConfig() if config is None else config
         cfg = self.config
-        builder = DiagramBuilder()
-        plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=cfg.sim.time_step)
-        plant.set_contact_model(ContactModel.kPoint)
-        plant.set_discrete_contact_approximation(
-            DiscreteContactApproximation.kLagged if cfg.sim.contact_approximation == "lagged"
-            else DiscreteContactApproximation.kSimilar)
-        plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
-        arm = cfg.arm
-        links = []
-        for k, (length, mass, izz) in enumerate(zip(arm.link_lengths, arm.link_masses, arm.link_inertias)):
-            # Thin rod along local x: I_xx ~ 0 (a tiny positive value keeps the inertia valid), I_yy = I_zz.
-            inertia = SpatialInertia.MakeFromCentralInertia(mass, [0.5 * length, 0.0, 0.0],
-                                                            RotationalInertia(1e-3 * izz, izz, izz))
-            links.append(plant.AddRigidBody(f"link{k + 1}", inertia))
-        r = arm.peg_radius
-        peg_inertia = SpatialInertia.MakeFromCentralInertia(
-            arm.peg_mass, [0.0, 0.0, 0.0], RotationalInertia(0.5 * arm.peg_inertia, 0.5 * arm.peg_inertia, arm.peg_inertia))
-        peg = plant.AddRigidBody("peg", peg_inertia)
-        parents = [plant.world_frame(), links[0].body_frame(), links[1].body_frame()]
-        offsets = [[arm.base[0], arm.base[1], 0.0], [arm.link_lengths[0], 0.0, 0.0], [arm.link_lengths[1], 0.0, 0.0]]
-        joints = []
-        for k in range(3):
-            frame = plant.AddFrame(_fixed_offset(f"joint{k + 1}_parent", parents[k], offsets[k]))
-            j = plant.AddJoint(RevoluteJoint(f"joint{k + 1}", frame, links[k].body_frame(), list(arm.joint_axis)))
-            joints.append(j)
-            plant.AddJointActuator(f"motor{k + 1}", j)
-        plant.WeldFrames(links[2].body_frame(), peg.body_frame(), RigidTransform([arm.link_lengths[2], 0.0, 0.0]))
-
-        props = ProximityProperties()
-        AddContactMaterial(dissipation=cfg.sim.dissipation, point_stiffness=cfg.sim.point_stiffness,
-                           friction=CoulombFriction(0.0, 0.0), properties=props)
-        plant.RegisterCollisionGeometry(peg, RigidTransform(), Sphere(r), "peg", props)
-        for rect in wall_rectangles(cfg):
-            (cx, cy), (w, h) = rect.center, rect.size
-            plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([cx, cy, 0.0]),
-                                            Box(w, h, cfg.walls.height), rect.name, props)
-        plant.Finalize()
+        builder, plant, scene_graph, peg = build_arm_plant(cfg, time_step=cfg.sim.time_step)
+        links = [plant.GetBodyByName(f"link{k + 1}") for k in range(3)]
+        joints = [plant.GetJointByName(f"joint{k + 1}") for k in range(3)]
 
         mux = builder.AddSystem(Multiplexer([6, 3]))
         ctrl = builder.AddSystem(_controller(cfg))
@@ -179,8 +145,8 @@ class ScaraSimulator:
         self._ref_port = self.diagram.get_input_port(0)
         self._reference = np.zeros(3)
         self._deltas = np.asarray(control_deltas(cfg))
-        self._lengths = tuple(arm.link_lengths)
-        self._base = tuple(arm.base)
+        self._lengths = tuple(cfg.arm.link_lengths)
+        self._base = tuple(cfg.arm.base)
         g = cfg.grid
         self._ref_lo = (g.x0, g.y0, g.alpha0_deg)
         self._ref_hi = (g.x0 + g.dx * (g.nx - 1), g.y0 + g.dy * (g.ny - 1), g.alpha0_deg + g.dalpha_deg * (g.nalpha - 1))
@@ -388,5 +354,69 @@ def _control_index(control) -> int:
     return u
 
 
-def _fixed_offset(name, parent, xyz):
-    return FixedOffsetFrame(name, parent, RigidTransform(xyz))
+def build_arm_plant(config: ScaraConfig, builder=None, *, time_step: float = 0.0, walls: bool = True,
+                    mass_scale: float = 1.0):
+    """Add the SCARA arm (and optionally the peg's and the walls' collision geometry) to a diagram builder.
+
+    The one plant builder: the extraction simulator, the trajectory replay and the animations use it.
+    Three links on revolute joints about ``config.arm.joint_axis``, zero gravity, the peg (a sphere of
+    radius ``peg_radius``) welded at the tip of link 3, the walls of
+    :func:`~models.scara.config.wall_rectangles` welded to the world as boxes, point contact without
+    friction and, for a discrete plant, the configured contact approximation.
+
+    Parameters
+    ----------
+    config : ScaraConfig
+    builder : DiagramBuilder, optional
+        A new one when omitted.
+    time_step : float
+        MultibodyPlant period; 0 gives a continuous plant (for dynamics checks).
+    walls : bool
+        Register the peg and wall collision geometry.
+    mass_scale : float
+        Multiplies every mass and inertia (to replay under model error).
+
+    Returns
+    -------
+    builder, plant, scene_graph, peg_body
+    """
+    if not (np.isfinite(mass_scale) and mass_scale > 0):
+        raise ModelError(f"mass_scale must be finite and > 0, got {mass_scale!r}")
+    if builder is None:
+        builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=time_step)
+    plant.set_contact_model(ContactModel.kPoint)
+    if time_step > 0:
+        plant.set_discrete_contact_approximation(
+            DiscreteContactApproximation.kLagged if config.sim.contact_approximation == "lagged"
+            else DiscreteContactApproximation.kSimilar)
+    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
+    arm = config.arm
+    links = []
+    for k, (length, mass, izz) in enumerate(zip(arm.link_lengths, arm.link_masses, arm.link_inertias)):
+        # Thin rod along local x: I_xx ~ 0 (a tiny positive value keeps the inertia valid), I_yy = I_zz.
+        inertia = SpatialInertia.MakeFromCentralInertia(
+            mass * mass_scale, [0.5 * length, 0.0, 0.0],
+            RotationalInertia(1e-3 * izz * mass_scale, izz * mass_scale, izz * mass_scale))
+        links.append(plant.AddRigidBody(f"link{k + 1}", inertia))
+    ip = arm.peg_inertia * mass_scale
+    peg = plant.AddRigidBody("peg", SpatialInertia.MakeFromCentralInertia(
+        arm.peg_mass * mass_scale, [0.0, 0.0, 0.0], RotationalInertia(0.5 * ip, 0.5 * ip, ip)))
+    parents = [plant.world_frame(), links[0].body_frame(), links[1].body_frame()]
+    offsets = [[arm.base[0], arm.base[1], 0.0], [arm.link_lengths[0], 0.0, 0.0], [arm.link_lengths[1], 0.0, 0.0]]
+    for k in range(3):
+        frame = plant.AddFrame(FixedOffsetFrame(f"joint{k + 1}_parent", parents[k], RigidTransform(offsets[k])))
+        j = plant.AddJoint(RevoluteJoint(f"joint{k + 1}", frame, links[k].body_frame(), list(arm.joint_axis)))
+        plant.AddJointActuator(f"motor{k + 1}", j)
+    plant.WeldFrames(links[2].body_frame(), peg.body_frame(), RigidTransform([arm.link_lengths[2], 0.0, 0.0]))
+    if walls:
+        props = ProximityProperties()
+        AddContactMaterial(dissipation=config.sim.dissipation, point_stiffness=config.sim.point_stiffness,
+                           friction=CoulombFriction(0.0, 0.0), properties=props)
+        plant.RegisterCollisionGeometry(peg, RigidTransform(), Sphere(arm.peg_radius), "peg", props)
+        for rect in wall_rectangles(config):
+            (cx, cy), (w, h) = rect.center, rect.size
+            plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform([cx, cy, 0.0]),
+                                            Box(w, h, config.walls.height), rect.name, props)
+    plant.Finalize()
+    return builder, plant, scene_graph, peg

@@ -24,11 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from models.errors import ModelError
+from models.scara.kinematics import peg_positions
 
 __all__ = [
     "ReplayOptions",
     "ReplayResult",
-    "build_arm_plant",
     "hermite_resample",
     "peg_clearance",
     "peg_positions",
@@ -38,16 +38,6 @@ __all__ = [
 
 
 # ----------------------------------------------------------------- geometry (numpy only)
-def peg_positions(config, q) -> np.ndarray:
-    """Peg centres ``(n, 2)`` of joint angles ``q`` ``(n, 3)`` (closed-form forward kinematics)."""
-    q = np.atleast_2d(np.asarray(q, dtype=float))
-    a = np.cumsum(q, axis=1)
-    lengths = np.asarray(config.arm.link_lengths, dtype=float)
-    x = config.arm.base[0] + (lengths * np.cos(a)).sum(axis=1)
-    y = config.arm.base[1] + (lengths * np.sin(a)).sum(axis=1)
-    return np.stack([x, y], axis=1)
-
-
 def peg_clearance(config, points) -> np.ndarray:
     """Signed clearance (m) between the peg disc at each centre ``points (n, 2)`` and the nearest wall.
 
@@ -91,86 +81,15 @@ def hermite_resample(t, q, qd, per_interval: int) -> tuple[np.ndarray, np.ndarra
 
 
 # ----------------------------------------------------------------- the Drake plant
-def build_arm_plant(config, builder=None, *, time_step: float = 0.0, walls: bool = True, mass_scale: float = 1.0):
-    """Add the SCARA arm (and optionally its walls) to a Drake diagram builder.
+def __getattr__(name: str):
+    # The plant builder lives once, in models.scara.plant (which imports pydrake at import time);
+    # this module stays importable without pydrake for its numpy helpers.
+    if name == "build_arm_plant":
+        from models.scara.plant import build_arm_plant
 
-    Parameters
-    ----------
-    config : ScaraConfig
-    builder : DiagramBuilder, optional
-        A new one when omitted.
-    time_step : float
-        MultibodyPlant period; 0 gives a continuous plant (for dynamics checks).
-    walls : bool
-        Add the peg and wall collision geometry.
-    mass_scale : float
-        Multiplies every mass and inertia (to replay under model error).
+        return build_arm_plant
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-    Returns
-    -------
-    builder, plant, scene_graph, peg_body
-    """
-    from pydrake.geometry import AddContactMaterial, Box, ProximityProperties, Sphere
-    from pydrake.math import RigidTransform
-    from pydrake.multibody.plant import (
-        AddMultibodyPlantSceneGraph,
-        ContactModel,
-        CoulombFriction,
-        DiscreteContactApproximation,
-    )
-    from pydrake.multibody.tree import (
-        FixedOffsetFrame,
-        RevoluteJoint,
-        RotationalInertia,
-        SpatialInertia,
-        WeldJoint,
-    )
-    from pydrake.systems.framework import DiagramBuilder
-
-    if not (np.isfinite(mass_scale) and mass_scale > 0):
-        raise ModelError(f"mass_scale must be finite and > 0, got {mass_scale!r}")
-    if builder is None:
-        builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=time_step)
-    plant.set_contact_model(ContactModel.kPoint)
-    plant.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
-    arm = config.arm
-    parent = plant.world_frame()
-    parent_offset = np.array([arm.base[0], arm.base[1], 0.0])
-    for i, (length, mass, izz) in enumerate(zip(arm.link_lengths, arm.link_masses, arm.link_inertias)):
-        m = mass * mass_scale
-        inertia = RotationalInertia(1e-3 * izz * mass_scale, izz * mass_scale, izz * mass_scale)
-        body = plant.AddRigidBody(f"link{i + 1}", SpatialInertia.MakeFromCentralInertia(
-            m, np.array([0.5 * length, 0.0, 0.0]), inertia))
-        frame = plant.AddFrame(FixedOffsetFrame(f"joint{i + 1}_parent", parent, RigidTransform(parent_offset)))
-        joint = plant.AddJoint(RevoluteJoint(f"joint{i + 1}", frame, body.body_frame(), np.array([0.0, 0.0, 1.0])))
-        plant.AddJointActuator(f"motor{i + 1}", joint)
-        parent = body.body_frame()
-        parent_offset = np.array([length, 0.0, 0.0])
-    ip = arm.peg_inertia * mass_scale
-    peg = plant.AddRigidBody("peg", SpatialInertia.MakeFromCentralInertia(
-        arm.peg_mass * mass_scale, np.zeros(3), RotationalInertia(0.5 * ip, 0.5 * ip, ip)))
-    plant.AddJoint(WeldJoint("peg_weld", parent, peg.body_frame(), RigidTransform(parent_offset)))
-    if walls:
-        props = ProximityProperties()
-        AddContactMaterial(dissipation=config.sim.dissipation, point_stiffness=config.sim.point_stiffness,
-                           friction=CoulombFriction(0.0, 0.0), properties=props)
-        plant.RegisterCollisionGeometry(peg, RigidTransform(), Sphere(arm.peg_radius), "peg", props)
-        from models.scara.config import wall_rectangles
-
-        for r in wall_rectangles(config):
-            (cx, cy), (wx, wy) = r.center, r.size
-            wall_props = ProximityProperties()
-            AddContactMaterial(dissipation=config.sim.dissipation, point_stiffness=config.sim.point_stiffness,
-                               friction=CoulombFriction(0.0, 0.0), properties=wall_props)
-            plant.RegisterCollisionGeometry(plant.world_body(), RigidTransform(np.array([cx, cy, 0.0])),
-                                            Box(wx, wy, config.walls.height), r.name, wall_props)
-    if time_step > 0:
-        plant.set_discrete_contact_approximation(
-            DiscreteContactApproximation.kLagged if config.sim.contact_approximation == "lagged"
-            else DiscreteContactApproximation.kSimilar)
-    plant.Finalize()
-    return builder, plant, scene_graph, peg
 
 
 # ----------------------------------------------------------------- replay
@@ -282,6 +201,8 @@ def replay_trajectory(t, q, qd, tau, *, config=None, options: ReplayOptions | No
         q_ref.ConcatenateInTime(PiecewisePolynomial.ZeroOrderHold([T, T + hold + 2 * eps],
                                                                   np.stack([q[-1], q[-1]], axis=1)))
     v_ref = q_ref.derivative(1)
+
+    from models.scara.plant import build_arm_plant
 
     builder, plant, _, peg = build_arm_plant(config, time_step=options.time_step, mass_scale=options.mass_scale)
     from pydrake.systems.primitives import Multiplexer
