@@ -48,6 +48,7 @@ from typing import Any
 
 from models._atomic import atomic_write_text
 from models.errors import ModelError
+from models.scara.walls import Rectangle, wall_rectangles
 
 __all__ = [
     "ArmConfig",
@@ -418,57 +419,6 @@ class ScaraConfig:
         return dataclasses.replace(self, **sections)
 
 
-# ----------------------------------------------------------------- geometry
-@dataclass(frozen=True)
-class Rectangle:
-    """An axis-aligned wall rectangle in the plane (its surfaces), m."""
-
-    name: str
-    xmin: float
-    xmax: float
-    ymin: float
-    ymax: float
-
-    @property
-    def center(self) -> tuple[float, float]:
-        """Centre ``(x, y)``."""
-        return (0.5 * (self.xmin + self.xmax), 0.5 * (self.ymin + self.ymax))
-
-    @property
-    def size(self) -> tuple[float, float]:
-        """Extent ``(width, height)``."""
-        return (self.xmax - self.xmin, self.ymax - self.ymin)
-
-
-def wall_rectangles(config: ScaraConfig) -> tuple[Rectangle, ...]:
-    """The walls of the hole as axis-aligned rectangles (surfaces, not disc-centre limits).
-
-    Left, right and bottom walls bound the floor; two block halves above the floor leave the
-    slot; a cap closes the slot; two thin lips hang down beside the slot mouth.
-    """
-    w, r = config.walls, config.arm.peg_radius
-    t = w.thickness
-    left, right = w.floor_x[0] - r, w.floor_x[1] + r
-    bottom, face = w.floor_y[0] - r, w.floor_y[1] + r
-    top = w.slot_end_y + r
-    slot_l, slot_r = w.slot_x - w.slot_play - r, w.slot_x + w.slot_play + r
-    rects = [
-        Rectangle("left", left - t, left, bottom - t, top + t),
-        Rectangle("right", right, right + t, bottom - t, top + t),
-        Rectangle("bottom", left - t, right + t, bottom - t, bottom),
-        Rectangle("block_left", left, slot_l, face, top + t),
-        Rectangle("block_right", slot_r, right, face, top + t),
-        Rectangle("slot_end", slot_l, slot_r, top, top + t),
-    ]
-    if w.lip_thickness > 0:
-        lip_bottom = w.lip_bottom_y + r
-        rects += [
-            Rectangle("lip_left", slot_l - w.lip_thickness, slot_l, lip_bottom, face),
-            Rectangle("lip_right", slot_r, slot_r + w.lip_thickness, lip_bottom, face),
-        ]
-    return tuple(rects)
-
-
 def control_deltas(config: ScaraConfig) -> tuple[tuple[float, float, float], ...]:
     """``delta y_r`` of each control in :data:`CONTROL_NAMES` order: ``(dx m, dy m, dalpha deg)``."""
     g = config.grid
@@ -559,38 +509,14 @@ def config_from_dict(data: Mapping) -> ScaraConfig:
     return ScaraConfig(**sections)
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        s = repr(v)
-        return s if ("." in s or "e" in s) else s + ".0"
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise ConfigError(f"cannot write {v!r} to TOML")
-
-
 def _dump_toml(data: dict) -> str:
-    lines = ["# stmplan SCARA configuration (models.scara.config); angles in degrees, SI units otherwise.",
-             "# Fields left out take their defaults.", ""]
-    for section, fields in data.items():
-        lines.append(f"# {_SECTION_NOTES[section]}")
-        lines.append(f"[{section}]")
-        for k, v in fields.items():
-            if v is None:
-                lines.append(f"# {k} = (unset: default)")
-                continue
-            lines.append(f"{k} = {_toml_value(v)}")
-        lines.append("")
-    return "\n".join(lines)
+    header = ["# stmplan SCARA configuration (models.scara.config); angles in degrees, SI units otherwise.",
+              "# Fields left out (or unset) take their defaults.", "#"]
+    header += [f"# [{name}] {note}" for name, note in _SECTION_NOTES.items()]
+    import tomli_w
+
+    plain = {name: {k: v for k, v in fields.items() if v is not None} for name, fields in data.items()}
+    return "\n".join(header) + "\n\n" + tomli_w.dumps(plain)
 
 
 def _format_of(path: Path) -> str:
