@@ -305,3 +305,172 @@ def test_the_documented_plain_numpy_example_runs(tmp_path, monkeypatch):
     m = paper_maze()
     assert np.array_equal(scope["index"], m.state_index)
     assert np.array_equal(scope["p_from_state_0"], m.transitions("ur")[0].toarray().ravel())
+
+
+# ------------------------------------------------------------------------------------------ bounded loading
+_ZEROS = bytes(1 << 24)  # 16 MiB, inflated 120 times: a 2e9-byte member
+_INFLATED = 120 * len(_ZEROS)
+
+
+class _RepeatingDeflate:
+    """A deflate compressor that remembers the output for ``_ZEROS`` (full flush: position independent).
+
+    Compressing 2e9 zero bytes takes seconds; after a full flush the compressed form of the same
+    input is the same bytes wherever it falls, so it is computed once. The stream stays valid.
+    """
+
+    def __init__(self, level: int = 9) -> None:
+        import zlib
+
+        self._zlib = zlib
+        self._co = zlib.compressobj(level, zlib.DEFLATED, -15)
+        self._zeros: bytes | None = None
+
+    def compress(self, data) -> bytes:
+        if isinstance(data, bytes) and data is _ZEROS and self._zeros is not None:
+            return self._zeros
+        out = self._co.compress(data) + self._co.flush(self._zlib.Z_FULL_FLUSH)
+        if isinstance(data, bytes) and data is _ZEROS:
+            self._zeros = out
+        return out
+
+    def flush(self) -> bytes:
+        return self._co.flush()
+
+
+def _bomb(path, monkeypatch, member: str, npy_shape: tuple, dtype: str, inflated: int) -> int:
+    """The maze's file with ``member`` replaced by a .npy header of ``npy_shape`` followed by zeros (streamed)."""
+    import io as _io
+
+    _, arrays = arrays_of()
+    monkeypatch.setattr(zipfile, "_get_compressor", lambda *a, **k: _RepeatingDeflate())
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, arr in arrays.items():
+            if name != member:
+                zf.writestr(f"{name}.npy", _npy(arr))
+                continue
+            head = _io.BytesIO()
+            np.lib.format.write_array_header_1_0(head, {"descr": dtype, "fortran_order": False, "shape": npy_shape})
+            with zf.open(f"{name}.npy", "w") as fh:
+                fh.write(head.getvalue())
+                for _ in range(-(-inflated // len(_ZEROS))):
+                    fh.write(_ZEROS)
+    monkeypatch.undo()
+    return path.stat().st_size
+
+
+def _npy(arr) -> bytes:
+    import io as _io
+
+    b = _io.BytesIO()
+    np.lib.format.write_array(b, arr)
+    return b.getvalue()
+
+
+def _load_bounded(path, match: str, max_mib: float = 32, max_seconds: float = 5.0) -> None:
+    """load_model raises ModelFileError(match) quickly and with a small peak allocation."""
+    import time
+    import tracemalloc
+
+    tracemalloc.start()
+    t = time.perf_counter()
+    try:
+        with pytest.raises(ModelFileError, match=match) as err:
+            load_model(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert str(path) in str(err.value)
+    assert peak < max_mib * 2**20, f"peak allocation {peak / 2**20:.0f} MiB"
+    assert time.perf_counter() - t < max_seconds
+
+
+@pytest.mark.parametrize("member, npy_shape, dtype, match", [
+    # the .npy header announces what it inflates to (2e9 bytes), the JSON header says 27 x 6
+    ("cost", (_INFLATED // 8,), "<f8", rf"'cost' has shape \({_INFLATED // 8},\), but the header's sizes"),
+    ("header", (_INFLATED,), "|u1", f"declares {_INFLATED} bytes; at most"),
+    # the .npy header says 27 x 6 (as the JSON header), the member inflates to 2e9 bytes all the same
+    ("cost", (27, 6), "<f8", rf"'cost' holds {_INFLATED} bytes, but its shape \(27, 6\)"),
+])
+def test_deflate_bomb_is_refused_before_inflating(tmp_path, monkeypatch, member, npy_shape, dtype, match):
+    path = tmp_path / "bomb.npz"
+    size = _bomb(path, monkeypatch, member, npy_shape, dtype, _INFLATED)
+    assert size < 3_000_000  # a ~2 MB file
+    with zipfile.ZipFile(path) as zf:
+        assert zf.getinfo(f"{member}.npy").file_size > 2_000_000_000
+    _load_bounded(path, match)
+
+
+def test_member_that_inflates_past_its_declared_size(tmp_path):
+    """The zip's own size field lies (says 27 x 6 floats): inflation stops there, the CRC then fails."""
+    h, a = arrays_of()
+    path = tmp_path / "long.npz"
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, arr in a.items():
+            data = _npy(arr)
+            zf.writestr(f"{name}.npy", data + (bytes(1 << 20) if name == "cost" else b""))
+    # rewrite the declared uncompressed size of cost.npy (local header and central directory) to the honest one
+    raw = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as zf:
+        info = zf.getinfo("cost.npy")
+    honest = len(_npy(a["cost"])).to_bytes(4, "little")
+    lie = info.file_size.to_bytes(4, "little")
+    assert raw.count(lie) >= 2
+    raw = raw.replace(lie, honest)
+    path.write_bytes(bytes(raw))
+    _load_bounded(path, r"corrupt or truncated \(BadZipFile: Bad CRC-32 for file 'cost.npy'\)")
+
+
+def test_deep_header_is_a_model_file_error(tmp_path):
+    h, a = arrays_of()
+    text = json.dumps(h)[:-1] + ', "deep": ' + "[" * 100_000 + "]" * 100_000 + "}"
+    path = write(tmp_path / "deep.npz", text, a)
+    with pytest.raises(ModelFileError, match=r"nested 100001 levels deep; at most 64") as err:
+        load_model(path)
+    assert str(path) in str(err.value)
+    # brackets inside strings do not count, and a header at the limit loads
+    h, a = arrays_of()
+    h["meta"] = {"note": "[" * 1000 + '\\"{' * 100, "nest": json.loads("[" * 60 + "]" * 60)}
+    assert load_model(write(tmp_path / "ok.npz", json.dumps(h), a)).meta["note"].startswith("[[[")
+
+
+def test_header_sizes_that_contradict_each_other(tmp_path):
+    h, a = changed_header(nnz=27 * 6 * 27 + 1)
+    with pytest.raises(ModelFileError, match="'nnz' is 4375, more than the 4374 entries"):
+        load_model(write(tmp_path / "a.npz", h, a))
+    m = rich_model()
+    h, a = arrays_of(m)
+    h["counts_nnz"] = 5 * 3 * 5 + 1
+    with pytest.raises(ModelFileError, match="'counts_nnz' is 76, more than the 75 entries"):
+        load_model(write(tmp_path / "b.npz", h, a))
+
+
+def test_counts_that_contradict_P_are_refused(tmp_path):
+    m = rich_model()
+    counts = m.counts.toarray()
+    P = m.P.toarray()
+    # state 0, action 0: a successor with samples gets probability 0 in P (the row still sums to 1)
+    j = int(np.flatnonzero(counts[0] > 0)[0])
+    k = int(np.flatnonzero(P[0] > 0)[-1]) if int(np.flatnonzero(P[0] > 0)[-1]) != j else int(np.flatnonzero(P[0] > 0)[0])
+    P[0, k] += P[0, j]
+    P[0, j] = 0.0
+    bad = m.replace(P=sp.csr_matrix(P))
+    path = save_model(bad, tmp_path / "c.npz")
+    with pytest.raises(ModelFileError, match=rf"counts contradict P: state 0 .*action '\+x' -> state {j} was sampled"):
+        load_model(path)
+    # counts whose rows have no samples where P has mass are fine (smoothing): the rich model loads
+    assert models_equal(load_model(save_model(m, tmp_path / "ok.npz")), m)
+
+
+def test_counts_without_counts_nnz_still_load(tmp_path):
+    h, a = arrays_of(rich_model())
+    del h["counts_nnz"]
+    assert models_equal(load_model(write(tmp_path / "a.npz", h, a)), rich_model())
+
+
+def test_unused_members_are_checked_but_not_read(tmp_path):
+    h, a = arrays_of()
+    a["extra"] = np.zeros(10)
+    assert models_equal(load_model(write(tmp_path / "a.npz", h, a)), paper_maze())
+    _, arrays = read_model_arrays(tmp_path / "a.npz")
+    assert "extra" not in arrays
