@@ -19,9 +19,7 @@ Every number in the report is measured in the run that writes it.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -29,6 +27,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from planner.cache import cache_key, cached_extract, default_cache_dir, package_versions
 
 __all__ = ["ReproduceOptions", "run_reproduce", "cached_extract", "cache_key", "default_cache_dir",
            "scara_figures", "PAPER"]
@@ -95,80 +95,6 @@ class ReproduceOptions:
         defaults = {"maze_runs": (200, 40), "scara_runs": (10, 4), "stat_samples": (8, 0)}
         v = getattr(self, name)
         return int(defaults[name][1 if self.quick else 0] if v is None else v)
-
-
-# ------------------------------------------------------------------ model cache
-def default_cache_dir() -> Path:
-    """``$STMPLAN_CACHE``, else ``$XDG_CACHE_HOME/stmplan``, else ``~/.cache/stmplan``."""
-    if os.environ.get("STMPLAN_CACHE"):
-        return Path(os.environ["STMPLAN_CACHE"])
-    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-    return base / "stmplan"
-
-
-def _source_digest() -> str:
-    """Digest of the sources that determine an extracted model (a code change invalidates the cache)."""
-    import models.scara as pkg
-
-    h = hashlib.sha256()
-    root = Path(pkg.__file__).parent
-    for name in ("config.py", "grid.py", "plant.py", "extract.py", "kinematics.py"):
-        p = root / name
-        if p.exists():
-            h.update(name.encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()[:16]
-
-
-def _versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {}
-    for pkg in ("stmplan", "drake", "numpy", "scipy"):
-        try:
-            out[pkg] = version(pkg)
-        except PackageNotFoundError:
-            out[pkg] = "unknown"
-    return out
-
-
-def cache_key(config, samples: int, seed: int) -> str:
-    """Hash of everything an extracted model depends on: configuration, K, seed, versions, sources."""
-    from models.scara.config import config_to_dict
-
-    blob = json.dumps({"config": config_to_dict(config), "samples": int(samples), "seed": int(seed),
-                       "versions": _versions(), "sources": _source_digest()}, sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:20]
-
-
-def cached_extract(config=None, *, samples: int = 1, seed: int = 0, cache_dir: Path | None = None,
-                   workers: int | None = None, progress: bool = False):
-    """The SCARA model for ``(config, samples, seed)``: from the cache when its provenance matches, else extracted.
-
-    Returns
-    -------
-    (TransitionModel, Path of the cached file, bool hit)
-    """
-    from models.io import load_model
-    from models.scara.config import ScaraConfig, config_to_dict
-    from models.scara.extract import extract_model
-
-    config = ScaraConfig() if config is None else config
-    cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    path = cache / f"scara-K{samples}-seed{seed}-{cache_key(config, samples, seed)}.npz"
-    if path.exists():
-        try:
-            model = load_model(path)
-            meta = model.meta
-            if (meta.get("config") == json.loads(json.dumps(config_to_dict(config))) and meta.get("samples") == samples
-                    and meta.get("seed") == seed):
-                return model, path, True
-        except (OSError, ValueError):
-            pass  # a damaged or foreign file: extract again and overwrite it
-    model = extract_model(config, samples=samples, seed=seed, workers=workers, progress=progress)
-    cache.mkdir(parents=True, exist_ok=True)
-    model.save(path)
-    return model, path, False
 
 
 # ------------------------------------------------------------------ figures
@@ -282,7 +208,7 @@ def run_reproduce(options: ReproduceOptions | None = None) -> dict[str, Any]:
     res: dict[str, Any] = {"paper": PAPER, "options": {k: (str(v) if isinstance(v, Path) else v)
                                                        for k, v in asdict(o).items() if k != "log"}}
     res["options"].update(maze_runs=o.resolved("maze_runs"), scara_runs=o.resolved("scara_runs"), stat_samples=stat_k)
-    res["versions"] = _versions()
+    res["versions"] = package_versions()
     config = ScaraConfig()
 
     st.start("extract", "SCARA model: extract by sampling Drake (K=1, cell centres) or reuse the cache")
