@@ -2,24 +2,31 @@
 
 The full default K=1 model (about 3500 Drake steps) is built once per session on 2 processes;
 the other tests use a one-alpha configuration and small exploration limits.
+
+The SCARA runs through the generic extractor (``models.extract`` + ``models.scara.system``);
+``test_the_file_is_the_one_the_scara_extractor_always_wrote`` pins the bytes of two small models
+(all but ``meta.run``) to the digests the pre-interface extractor gave.
 """
 
 from __future__ import annotations
 
+import hashlib
 import heapq
 import json
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
+import distributed
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-pytest.importorskip("pydrake")
-
-from models.errors import ModelError  # noqa: E402
-from models.io import load_model  # noqa: E402
-from models.scara.config import CONTROL_NAMES, GridConfig, ScaraConfig, config_from_dict, load_config, save_config  # noqa: E402
-from models.scara.extract import ExtractionInterrupted, extract_model  # noqa: E402
+from models.errors import ModelError
+from models.extract import MANIFEST_NAME, extract
+from models.io import load_model, model_bytes
+from models.scara.config import CONTROL_NAMES, GridConfig, ScaraConfig, config_from_dict, load_config, save_config
+from models.scara.extract import ExtractionInterrupted, extract_model
+from models.scara.system import ScaraSystem
+from models.transition import TransitionModel
 
 pytestmark = pytest.mark.slow
 ONE_ALPHA = ScaraConfig(grid=GridConfig(nalpha=1, alpha0_deg=90.0))
@@ -208,7 +215,6 @@ def test_same_file_whatever_the_executor(small_reference, closure_reference, tmp
     _same_model(full, extract_model(ONE_ALPHA, executor=ThreadPoolExecutor(3), workers=3, chunk_size=5, **CLOSURE))
     # the asynchronous closure and the wave-by-wave exploration without a binding limit agree
     _same_model(full, extract_model(ONE_ALPHA, workers=2, **{**CLOSURE, "max_waves": 1000}))
-    distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cl, \
             distributed.Client(cl) as client:
         dask_model = extract_model(ONE_ALPHA, executor=client.get_executor(), workers=2, **SMALL)
@@ -241,11 +247,11 @@ def test_resume_after_an_interruption_gives_the_identical_model(mode, small_refe
     with pytest.raises(ExtractionInterrupted):
         extract_model(ONE_ALPHA, workers=2, shard_dir=shards, chunk_size=4, on_shard=stop_after_three, **settings_)
     files = sorted(shards.glob("shard-*.json"))
-    assert len(files) == 3 and (shards / "run.json").exists()
+    assert len(files) == 3 and (shards / MANIFEST_NAME).exists()
     n_done = sum(len(json.loads(p.read_text())["results"]) for p in files)
     with pytest.raises(ModelError, match="resume"):
         extract_model(ONE_ALPHA, workers=1, shard_dir=shards, **settings_)
-    with pytest.raises(ModelError, match="different settings"):
+    with pytest.raises(ModelError, match="another run .*seed"):
         extract_model(ONE_ALPHA, workers=1, shard_dir=shards, resume=True, **{**settings_, "seed": 8})
     assert len(sorted(shards.glob("shard-*.json"))) == 3
     resumed = extract_model(ONE_ALPHA, workers=2, shard_dir=shards, resume=True, chunk_size=4, **settings_)
@@ -260,20 +266,20 @@ def test_resume_after_an_interruption_gives_the_identical_model(mode, small_refe
 
 
 def test_a_failing_sample_is_retried_once_then_recorded(small_reference, monkeypatch):
-    import models.scara.extract as ex
+    import models.extract as ex
 
     real = ex._one_sample
     calls = {}
     bad_cell = int(small_reference.cells[small_reference.state_of((3, 1, 0, 0, 0, 0, 1, 1, 0))])  # the start
 
-    def flaky(sim, grid, config, samples, seed, job):
+    def flaky(system, sim, samples, seed, job):
         key = tuple(job)
         calls[key] = calls.get(key, 0) + 1
         if key == (bad_cell, 0, 0):
             raise RuntimeError("boom")           # fails twice: recorded
         if key == (bad_cell, 1, 0) and calls[key] == 1:
             raise RuntimeError("transient")      # fails once: retried, succeeds
-        return real(sim, grid, config, samples, seed, job)
+        return real(system, sim, samples, seed, job)
 
     monkeypatch.setattr(ex, "_one_sample", flaky)
     m = extract_model(ONE_ALPHA, executor=ThreadPoolExecutor(1), workers=1, **SMALL)
@@ -310,10 +316,24 @@ def test_cli_writes_the_model_atomically_and_cleans_its_shards(tmp_path, capsys)
     m = load_model(out)
     assert m.meta["samples"] == 1 and m.is_deterministic and m.terminal.sum() == 1
     assert "wrote" in capsys.readouterr().out
-    (tmp_path / "m.npz.shards").mkdir()
-    (tmp_path / "m.npz.shards" / "run.json").write_text("{}")
+    # a folder holding an interrupted run is refused without --resume; a user's file in it is never touched
+    shards = tmp_path / "m.npz.shards"
+    with pytest.raises(ExtractionInterrupted):
+        extract_model(load_config(cfg_path), workers=1, progress=False, shard_dir=shards, chunk_size=4,
+                      on_shard=_interrupt_at(2))
+    (shards / "run.json").write_text("{}")
     assert main(["extract", "scara", "-o", str(out), "--config", str(cfg_path), "--no-progress"]) == 1
     assert "--resume" in capsys.readouterr().err
+    assert main(["extract", "scara", "-o", str(out), "--config", str(cfg_path), "--no-progress", "--resume"]) == 0
+    assert [p.name for p in shards.iterdir()] == ["run.json"]  # ours went, the user's stayed (and so the folder)
+    assert "run.json" in capsys.readouterr().err
+
+
+def _interrupt_at(n_shards):
+    def stop(n):
+        if n == n_shards:
+            raise ExtractionInterrupted("test interruption")
+    return stop
 
 
 def test_max_states_stops_after_the_wave_that_reaches_it(small_reference):
@@ -323,3 +343,31 @@ def test_max_states_stops_after_the_wave_that_reaches_it(small_reference):
     assert one_wave.n_states > 2 and one_wave.meta["waves"] == 1
     _same_model(one_wave, capped)
     assert len(capped.meta["unexpanded"]) == capped.n_states - 1
+
+
+# ------------------------------------------------------------------ the same file as before the system interface
+#: sha256 of the model bytes (meta.run emptied) that the SCARA extractor before ``models.extract`` wrote
+#: for SMALL and CLOSURE on the one-alpha configuration, with this Drake version.
+PINNED_DRAKE = "1.51.1"
+PINNED = {"small": "4b79fad00a6f680ff4809fb6e720377ae3d5b856680cc7a70aa8a482c326b384",
+          "closure": "bd673105bd493e502b93edbb890725688b7f9e4e599988e5a2edc0d6a5bfd253"}
+
+
+def _digest(m) -> str:
+    meta = dict(m.meta)
+    meta["run"] = {}
+    bare = TransitionModel(m.grid, m.cells, m.actions, m.P, m.cost, m.terminal, counts=m.counts, meta=meta)
+    return hashlib.sha256(model_bytes(bare)).hexdigest()
+
+
+def test_the_file_is_the_one_the_scara_extractor_always_wrote(small_reference, closure_reference):
+    # the wrapper and the generic extractor on a ScaraSystem write the same bytes (but meta.run)
+    system = ScaraSystem(ONE_ALPHA, [(4, 2)])
+    generic = extract(system, workers=1, **{k: v for k, v in SMALL.items() if k != "start_cells"})
+    assert _digest(generic) == _digest(small_reference)
+    assert small_reference.meta["builder"] == "models.scara.extract.extract_model"
+    assert set(small_reference.meta["run"]) >= {"seconds", "executor", "workers", "resumed_samples"}
+    if small_reference.meta["drake_version"] != PINNED_DRAKE:
+        pytest.skip(f"digests pinned with drake {PINNED_DRAKE}, this is {small_reference.meta['drake_version']}")
+    assert _digest(small_reference) == PINNED["small"]
+    assert _digest(closure_reference) == PINNED["closure"]

@@ -1,0 +1,79 @@
+"""A toy system written only against the documented interface (models.system, docs/systems.md).
+
+A point walks on an ``n x n`` board of unit cells (centres ``0 .. n-1``). Each action moves
+it by ``stride`` (default 1.2) along one axis; drawn anywhere inside its cell, it lands one
+or two cells further (a stochastic model for ``K > 1``), and at the board's edge it is clipped
+into the outer cell. The goal is the far corner ``(n-1, n-1)``; every step costs 1. ``delay``
+seconds of sleep per step make runs long enough to interrupt in the fault tests.
+
+Used by the tests through the CLI as ``tests.toy_system:Walker`` (``PYTHONPATH`` = the repository).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from models.grid import Coordinate, StateGrid
+from models.system import StepResult, System
+
+
+class Walker(System):
+    """The ``n x n`` walker (see the module docstring)."""
+
+    name = "walker"
+    actions = ("+x", "-x", "+y", "-y")
+    _MOVES = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))
+
+    def __init__(self, size: int = 5, stride: float = 1.2, delay: float = 0.0) -> None:
+        if size < 2:
+            raise ValueError(f"size must be >= 2, got {size}")
+        self.size, self.stride, self.delay = int(size), float(stride), float(delay)
+        values = tuple(float(v) for v in range(self.size))
+        self.grid = StateGrid((Coordinate("x", values, "m"), Coordinate("y", values, "m")))
+
+    def identity(self) -> dict:
+        # delay does not change the model, so it is not part of the identity
+        return {"size": self.size, "stride": self.stride}
+
+    def start_cells(self) -> list[int]:
+        return [0]
+
+    def is_goal(self, cells) -> np.ndarray:
+        return np.asarray(cells) == self.grid.n_cells - 1
+
+    def make_simulator(self):
+        return {"steps": 0}  # a per-worker object; it need not pickle
+
+    def draw_state(self, cell, rng):
+        centre = self.grid.values_of(self.grid.unravel(int(cell)))
+        return centre if rng is None else centre + rng.uniform(-0.5, 0.5, size=2)
+
+    def step(self, sim, state, action):
+        if self.delay:
+            time.sleep(self.delay)
+        sim["steps"] += 1
+        dx, dy = self._MOVES[action]
+        return StepResult(np.asarray(state) + self.stride * np.array([dx, dy]), {"frames": 1})
+
+    def summarise(self, records) -> dict:
+        return {"frames": sum(r["record"]["frames"] for r in records)}
+
+    @classmethod
+    def from_config(cls, config_path=None) -> Walker:
+        if config_path is None:
+            return cls()
+        with open(config_path, encoding="utf-8") as fh:
+            return cls(**json.load(fh))
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        parser.add_argument("--size", type=int, help="board size (default 5 or the config file's)")
+        parser.add_argument("--delay", type=float, default=0.0, help="seconds of sleep per step")
+
+    @classmethod
+    def from_args(cls, args) -> Walker:
+        base = cls.from_config(args.config)
+        return cls(size=args.size or base.size, stride=base.stride, delay=args.delay)
