@@ -16,7 +16,9 @@ import sys
 __all__ = ["main", "build_parser", "COMMANDS"]
 
 #: Sub-command modules in the order ``stmplan --help`` lists them.
-COMMANDS = ("maze", "solve", "export", "reduce", "study", "extract", "plan", "figures", "reproduce")
+COMMANDS = ("maze", "solve", "export", "import", "reduce", "study", "extract", "plan", "figures", "reproduce")
+#: Sub-commands whose module name differs (``import`` is a Python keyword).
+_MODULES = {"import": "import_model"}
 
 
 class _Parser(argparse.ArgumentParser):
@@ -31,9 +33,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name in COMMANDS:
         try:
-            module = importlib.import_module(f"planner.commands.{name}")
+            module = importlib.import_module(f"planner.commands.{_MODULES.get(name, name)}")
         except ModuleNotFoundError as exc:
-            if exc.name == f"planner.commands.{name}":
+            if exc.name == f"planner.commands.{_MODULES.get(name, name)}":
                 continue
             raise
         module.register(sub)

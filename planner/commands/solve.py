@@ -1,4 +1,8 @@
-"""``stmplan solve MODEL [--method M] [--json]``: solve a model file exactly and summarise the result."""
+"""``stmplan solve MODEL [--method M] [--json]``: solve a model file exactly and summarise the result.
+
+A model that records its initial state in ``meta["initial"]`` (an imported PRISM model) also gets
+``J_initial``, the optimal cost-to-go there (``null`` if infinite; a list for several initial states).
+"""
 
 from __future__ import annotations
 
@@ -43,7 +47,21 @@ def result_summary(model, result) -> dict:
         "hopeless": int(np.count_nonzero(result.hopeless)),
         "J": [finite_or_none(v) for v in J.tolist()],
         "policy": [model.actions[u] if u >= 0 else None for u in policy.tolist()],
+        **_initial_summary(model, J),
     }
+
+
+def _initial_summary(model, J: np.ndarray) -> dict:
+    """``{"initial": i, "J_initial": J[i]}`` when the model records an initial state (e.g. an imported PRISM model)."""
+    init = model.meta.get("initial")
+    if init is None:
+        return {}
+    idx = np.atleast_1d(np.asarray(init, dtype=np.int64))
+    bad = idx[(idx < 0) | (idx >= model.n_states)]
+    if bad.size:
+        raise ValueError(f"the model's meta initial state {int(bad[0])} is outside 0..{model.n_states - 1}")
+    vals = [finite_or_none(float(J[i])) for i in idx.tolist()]
+    return {"initial": init, "J_initial": vals[0] if np.ndim(init) == 0 else vals}
 
 
 def run(args) -> int:
@@ -70,4 +88,6 @@ def run(args) -> int:
     else:
         print("J: no state reaches the terminal set")
     print(f"terminal: {summary['terminal']}, hopeless: {summary['hopeless']}")
+    if "J_initial" in summary:
+        print(f"J at the initial state {summary['initial']}: {summary['J_initial']}")
     return 0
