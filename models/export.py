@@ -1,7 +1,9 @@
 """Export a model to model-checker formats, so anyone can cross-check us.
 
-Three writers, all for an MDP with one choice per (state, action) in action
-order, the stage cost as a reward structure named ``cost``, every state
+Three writers, all for an MDP with one choice per enabled (state, action) in action
+order (a state's choices are numbered ``0..k-1`` over its enabled actions, see
+``TransitionModel.enabled``; a terminal state without enabled actions gets one
+self-loop choice), the stage cost as a reward structure named ``cost``, every state
 labelled ``init`` (unless ``initial`` says otherwise) and terminal states
 labelled ``goal``. The optimal cost-to-go is then ``Rmin=? [F "goal"]``.
 
@@ -30,6 +32,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
 
 from models.errors import ModelError
 from models.transition import TransitionModel
@@ -57,12 +60,37 @@ def _initial_mask(model: TransitionModel, initial: int | Sequence[int] | None) -
     return mask
 
 
-def _entries(model: TransitionModel) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``(src, choice, dst, prob)`` of every stored transition, in row order."""
-    P = model.P
+def _choices(model: TransitionModel):
+    """``(P, on)``: the model's ``P`` and the exported choices ``on`` (n_states, n_actions).
+
+    ``on`` is the enabled mask, plus action 0 at a terminal state without enabled actions, whose row
+    of the returned ``P`` is then a self-loop (model checkers need one choice per state).
+    """
+    on = np.asarray(model.enabled)
+    if model.all_enabled:
+        return model.P, on
+    bare = np.flatnonzero(model.terminal & ~on.any(axis=1))
+    if bare.size == 0:
+        return model.P, on
+    on = on.copy()
+    on[bare, 0] = True
+    loops = sp.csr_matrix((np.ones(bare.size), (bare * model.n_actions, bare)), shape=model.P.shape)
+    return (model.P + loops).tocsr(), on
+
+
+def _local_choice(on: np.ndarray) -> np.ndarray:
+    """``(n_states, n_actions)`` index of each action among its state's exported choices (-1 if not one)."""
+    return np.where(on, np.cumsum(on, axis=1) - 1, -1)
+
+
+def _entries(model: TransitionModel, P=None, on=None):
+    """``(src, action, choice, dst, prob)`` of every stored transition, in row order; ``choice`` is state-local."""
+    if P is None:
+        P, on = _choices(model)
     rows = np.repeat(np.arange(P.shape[0], dtype=np.int64), np.diff(P.indptr))
-    src, choice = np.divmod(rows, model.n_actions)
-    return src, choice, P.indices.astype(np.int64), P.data
+    src, action = np.divmod(rows, model.n_actions)
+    choice = action if model.all_enabled else _local_choice(on)[src, action]
+    return src, action, choice, P.indices.astype(np.int64), P.data
 
 
 def _strings(a: np.ndarray) -> list[str]:
@@ -89,8 +117,8 @@ def _write_lines(path: Path, head: Iterable[str], columns: Sequence[np.ndarray])
 
 
 def _cost_entries(model: TransitionModel):
-    src, choice, dst, prob = _entries(model)
-    cost = model.cost[src, choice]
+    src, action, choice, dst, prob = _entries(model)
+    cost = model.cost[src, action]
     keep = cost != 0
     return src[keep], choice[keep], dst[keep], cost[keep]
 
@@ -111,16 +139,18 @@ def export_prism(model: TransitionModel, directory, *, basename: str = "model",
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    n, m = model.n_states, model.n_actions
+    n = model.n_states
     init = _initial_mask(model, initial)
-    src, choice, dst, prob = _entries(model)
+    P, on = _choices(model)
+    n_choices = int(on.sum())
+    src, _, choice, dst, prob = _entries(model, P, on)
     out = {k: directory / f"{basename}.{k}" for k in ("tra", "lab", "trew", "sta")}
-    _write_lines(out["tra"], [f"{n} {n * m} {src.size}"], [src, choice, dst, prob])
+    _write_lines(out["tra"], [f"{n} {n_choices} {src.size}"], [src, choice, dst, prob])
     labels = [f"{i}: " + " ".join(x for x, on in (("0", init[i]), ("2", model.terminal[i])) if on)
               for i in np.flatnonzero(init | model.terminal)]
     _write_lines(out["lab"], ['0="init" 1="deadlock" 2="goal"', *labels], [])
     cs, cc, cd, cv = _cost_entries(model)
-    _write_lines(out["trew"], [f"{n} {n * m} {cs.size}"], [cs, cc, cd, cv])
+    _write_lines(out["trew"], [f"{n} {n_choices} {cs.size}"], [cs, cc, cd, cv])
     states = [f"{i}:(" + ",".join(map(str, row)) + ")" for i, row in enumerate(model.state_index.tolist())]
     _write_lines(out["sta"], ["(" + ",".join(model.coordinate_names) + ")", *states], [])
     return out
@@ -142,7 +172,7 @@ def export_storm(model: TransitionModel, directory, *, basename: str = "model",
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     init = _initial_mask(model, initial)
-    src, choice, dst, prob = _entries(model)
+    src, _, choice, dst, prob = _entries(model)
     out = {k: directory / f"{basename}.{k}" for k in ("tra", "lab", "trans.rew")}
     _write_lines(out["tra"], ["mdp"], [src, choice, dst, prob])
     labels = [f"{i} " + " ".join(x for x, on in (("init", init[i]), ("goal", model.terminal[i])) if on)
@@ -164,21 +194,22 @@ def export_drn(model: TransitionModel, path, *, initial: int | Sequence[int] | N
     path.parent.mkdir(parents=True, exist_ok=True)
     n, m = model.n_states, model.n_actions
     init = _initial_mask(model, initial)
-    P = model.P
-    rows = P.shape[0]
-    # Line numbers in the file body: state i's line, then per action its line and its entries.
+    P, on = _choices(model)
+    r = np.flatnonzero(on.ravel())  # exported rows (state-action pairs), in order
+    q = np.arange(r.size, dtype=np.int64)
+    # Line numbers in the file body: state i's line, then per choice its line and its entries.
     indptr = P.indptr.astype(np.int64)
-    r = np.arange(rows, dtype=np.int64)
     i_of_row = r // m
-    state_line = np.arange(n, dtype=np.int64) * (m + 1) + indptr[0:rows:m]
-    action_line = i_of_row + 1 + r + indptr[:-1]
-    entry_row = np.repeat(r, np.diff(indptr))
-    entry_line = i_of_row[entry_row] + 2 + entry_row + np.arange(P.nnz, dtype=np.int64)
-    body = np.empty(n + rows + P.nnz, dtype=object)
+    before = np.concatenate([[0], np.cumsum(on.sum(axis=1))[:-1]])  # choices of the states before i
+    state_line = np.arange(n, dtype=np.int64) + before + indptr[0:n * m:m]
+    action_line = i_of_row + 1 + q + indptr[r]
+    entry_q = np.repeat(q, np.diff(indptr)[r])  # entries of exported rows are all entries (others are empty)
+    entry_line = i_of_row[entry_q] + 2 + entry_q + np.arange(P.nnz, dtype=np.int64)
+    body = np.empty(n + r.size + P.nnz, dtype=object)
     labels = np.where(init, " init", "").astype(object) + np.where(model.terminal, " goal", "").astype(object)
     body[state_line] = [f"state {i}{lab}" for i, lab in enumerate(labels.tolist())]
     names = [f"\taction {a} [" for a in model.actions]
-    body[action_line] = [names[u] + c + "]" for u, c in zip((r % m).tolist(), _strings(model.cost.ravel()))]
+    body[action_line] = [names[u] + c + "]" for u, c in zip((r % m).tolist(), _strings(model.cost.ravel()[r]))]
     body[entry_line] = ["\t\t" + j + " : " + p for j, p in zip(_strings(P.indices), _strings(P.data))]
     tmp = path.with_name(f".{path.name}.tmp")
     with open(tmp, "w", encoding="ascii", newline="\n") as fh:
@@ -187,7 +218,7 @@ def export_drn(model: TransitionModel, path, *, initial: int | Sequence[int] | N
         if isinstance(builder, str) and builder.isascii() and builder.isprintable():
             fh.write(f"// builder: {builder}\n")
         fh.write(f"@type: MDP\n@value_type: double\n@parameters\n\n@reward_models\ncost\n"
-                 f"@nr_states\n{n}\n@nr_choices\n{n * m}\n@model\n")
+                 f"@nr_states\n{n}\n@nr_choices\n{r.size}\n@model\n")
         for start in range(0, body.size, _CHUNK):
             fh.write("\n".join(body[start:start + _CHUNK].tolist()) + "\n")
     os.replace(tmp, path)
@@ -197,7 +228,7 @@ def export_drn(model: TransitionModel, path, *, initial: int | Sequence[int] | N
 def to_stormpy(model: TransitionModel, *, initial: int | Sequence[int] | None = None):
     """The model as an in-memory Storm MDP (``stormpy.models.SparseMdp``), for cross-checks.
 
-    One row group per state, one row per action; label ``goal`` on the terminal states and ``init`` on
+    One row group per state, one row per enabled action (see :func:`_choices`); label ``goal`` on the terminal states and ``init`` on
     ``initial`` (default: every state); the expected stage cost as the state-action reward model ``cost``,
     so ``Rmin=? [F "goal"]`` is the optimal cost-to-go. Needs stormpy (the ``test`` extra).
     """
@@ -205,19 +236,23 @@ def to_stormpy(model: TransitionModel, *, initial: int | Sequence[int] | None = 
     from stormpy import models as smodels
 
     init = _initial_mask(model, initial)
-    P = model.P
-    n, m = model.n_states, model.n_actions
-    rows = np.repeat(np.arange(P.shape[0]), np.diff(P.indptr))
-    b = sds.SparseMatrixBuilder[float](rows=n * m, columns=n, entries=P.nnz, force_dimensions=True,
+    P, on = _choices(model)
+    n = model.n_states
+    keep = on.ravel()
+    P = P[np.flatnonzero(keep)]  # only the enabled choices
+    n_rows = P.shape[0]
+    rows = np.repeat(np.arange(n_rows), np.diff(P.indptr))
+    starts = np.concatenate([[0], np.cumsum(on.sum(axis=1))[:-1]])
+    b = sds.SparseMatrixBuilder[float](rows=n_rows, columns=n, entries=P.nnz, force_dimensions=True,
                                        has_custom_row_grouping=True, row_groups=n)
-    b.add_next_values(rows.tolist(), P.indices.tolist(), P.data.tolist(), list(range(0, n * m, m)))
+    b.add_next_values(rows.tolist(), P.indices.tolist(), P.data.tolist(), starts.tolist())
     labels = smodels.StateLabeling(n)
     # Python lists: a one-element numpy array would silently mark every state (NOTES.md).
     labels.add_label("goal")
     labels.set_states("goal", sds.BitVector(n, np.flatnonzero(model.terminal).tolist()))
     labels.add_label("init")
     labels.set_states("init", sds.BitVector(n, np.flatnonzero(init).tolist()))
-    cost = smodels.SparseRewardModel(optional_state_action_reward_vector=np.asarray(model.cost).ravel().tolist())
+    cost = smodels.SparseRewardModel(optional_state_action_reward_vector=np.asarray(model.cost).ravel()[keep].tolist())
     comp = smodels.SparseModelComponents(transition_matrix=b.build(), state_labeling=labels,
                                          reward_models={"cost": cost})
     return smodels.SparseMdp(comp)

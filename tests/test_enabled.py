@@ -139,3 +139,55 @@ def test_terminal_state_may_disable_actions():
     t = m.replace(P=P.tocsr(), enabled=en)
     np.testing.assert_allclose(t.evaluate_policy(np.array([1, 0, 0])), [3.0, 2.5, 0.0])
     assert np.all(t.q_values(np.array([3.0, 2.5, 0.0]))[2] == 0.0)
+
+
+# ------------------------------------------------------------------ export honours the mask
+def _storm_rmin(smodel) -> np.ndarray:
+    import stormpy
+
+    prop = stormpy.parse_properties('Rmin=? [F "goal"]')[0]
+    return np.array(list(stormpy.model_checking(smodel, prop).get_value_vector()))
+
+
+def _bare_terminal_model() -> TransitionModel:
+    """``masked_model`` with the terminal state's action ``a`` disabled too."""
+    m = masked_model()
+    en = m.enabled.copy()
+    en[2, 0] = False
+    P = m.P.tolil()
+    P[4, :] = 0
+    return m.replace(P=P.tocsr(), enabled=en)
+
+
+@pytest.mark.parametrize("make", [masked_model, _bare_terminal_model])
+def test_exports_carry_only_enabled_choices(tmp_path, make):
+    import stormpy
+
+    from models.export import export_drn, export_storm, to_stormpy
+
+    m = make()
+    n_choices = int(m.enabled.sum())
+    s = to_stormpy(m)
+    assert (s.nr_states, s.nr_choices) == (3, n_choices)
+    np.testing.assert_allclose(_storm_rmin(s), [3.0, 2.5, 0.0])
+    drn = export_drn(m, tmp_path / "m.drn")
+    text = drn.read_text()
+    assert f"@nr_choices\n{n_choices}\n" in text and "action a [7" not in text
+    d = stormpy.build_model_from_drn(str(drn))
+    assert d.nr_choices == n_choices
+    np.testing.assert_allclose(_storm_rmin(d), [3.0, 2.5, 0.0])
+    paths = export_storm(m, tmp_path)
+    e = stormpy.build_model_from_explicit(str(paths["tra"]), str(paths["lab"]),
+                                          transition_rewards=str(paths["trans.rew"]))
+    assert e.nr_choices == n_choices
+    np.testing.assert_allclose(_storm_rmin(e), [3.0, 2.5, 0.0])
+
+
+def test_prism_export_numbers_choices_per_state(tmp_path):
+    from models.export import export_prism
+
+    paths = export_prism(masked_model(), tmp_path)
+    tra = paths["tra"].read_text().splitlines()
+    assert tra[0] == "3 4 5"
+    # state 0's only choice is b, numbered 0; state 1's only choice a, numbered 0
+    assert "0 0 2 1.0" in tra and "1 0 0 0.5" in tra and "2 1 2 1.0" in tra
