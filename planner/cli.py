@@ -16,7 +16,7 @@ import sys
 __all__ = ["main", "build_parser", "COMMANDS"]
 
 #: Sub-command modules in the order ``stmplan --help`` lists them.
-COMMANDS = ("maze", "solve", "export", "import", "reduce", "study", "extract", "plan", "animate", "figures", "reproduce")
+COMMANDS = ("maze", "solve", "export", "import", "reduce", "study", "extract", "plan", "evaluate", "animate", "figures", "reproduce")
 #: Sub-commands whose module name differs (``import`` is a Python keyword).
 _MODULES = {"import": "import_model"}
 

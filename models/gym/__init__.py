@@ -1,0 +1,21 @@
+"""Gymnasium environments as systems (``stmplan extract gym ENV_ID``).
+
+Importing this package registers the system ``"gym"`` (:class:`GymSystem`) and does not import
+gymnasium; building a system does. Shipped configs: ``MountainCar-v0``, ``Acrobot-v1``
+(``models/gym/configs``).
+"""
+
+from models.gym.config import GymConfig, GymConfigError, load_config, shipped_configs
+from models.system import register_system
+
+__all__ = ["GymConfig", "GymConfigError", "GymSystem", "load_config", "shipped_configs"]
+
+register_system("gym", "models.gym.system:GymSystem")
+
+
+def __getattr__(name: str):
+    if name == "GymSystem":
+        from models.gym.system import GymSystem
+
+        return GymSystem
+    raise AttributeError(f"module 'models.gym' has no attribute {name!r}")

@@ -1,0 +1,94 @@
+"""Closed-loop episodes of a cell policy on the real Gymnasium environment.
+
+The controller mirrors the macro step the model was sampled with: it looks up the control of the
+current cell, repeats it until the cell changes, ``max_frames`` frames have run or the episode
+ends, then looks again. The episode runs through ``gymnasium.make(env_id)`` with its own wrappers
+(MountainCar-v0 and Acrobot-v1 truncate at 200 and 500 steps), reset with ``seed + e``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.errors import ModelError
+from models.gym.system import GymSystem, make_env
+
+__all__ = ["Episode", "closed_loop"]
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One closed-loop episode.
+
+    Attributes
+    ----------
+    seed : int
+        ``env.reset(seed=...)``.
+    ret : float
+        Sum of the env's rewards.
+    steps : int
+        Environment frames.
+    terminated : bool
+        The env reported termination (the goal), not truncation.
+    unplanned : int
+        Decisions taken in a cell without a planned control (not in the model, or hopeless); the
+        controller then uses control 0.
+    """
+
+    seed: int
+    ret: float
+    steps: int
+    terminated: bool
+    unplanned: int
+
+
+def closed_loop(system: GymSystem, policy_cell: np.ndarray, *, episodes: int, seed: int = 0) -> list[Episode]:
+    """Run a cell policy on the real environment.
+
+    Parameters
+    ----------
+    system : GymSystem
+        Gives the env id, the grid and the macro step's frame cap.
+    policy_cell : int array, shape (system.grid.n_cells,)
+        Control index per flat grid cell, ``-1`` where there is none.
+    episodes : int
+    seed : int
+        Episode ``e`` is reset with ``seed + e``.
+
+    Returns
+    -------
+    list of Episode
+    """
+    policy_cell = np.asarray(policy_cell)
+    if policy_cell.shape != (system.grid.n_cells,):
+        raise ModelError(f"policy_cell must have shape ({system.grid.n_cells},), got {policy_cell.shape}")
+    if int(episodes) < 1:
+        raise ModelError(f"episodes must be >= 1, got {episodes}")
+    env = make_env(system.config.env_id)
+    actions = system._env_actions
+    cap = system.config.max_frames
+    out = []
+    try:
+        for e in range(int(episodes)):
+            env.reset(seed=int(seed) + e)
+            core = env.unwrapped
+            ret, steps, unplanned, terminated = 0.0, 0, 0, False
+            done = False
+            while not done:
+                c = system.cell_of(np.asarray(core.state, dtype=float))
+                u = int(policy_cell[c])
+                if u < 0:
+                    u, unplanned = 0, unplanned + 1
+                for _ in range(cap):
+                    _, r, terminated, truncated, _ = env.step(actions[u])
+                    ret += float(r)
+                    steps += 1
+                    done = bool(terminated or truncated)
+                    if done or system.cell_of(np.asarray(core.state, dtype=float)) != c:
+                        break
+            out.append(Episode(int(seed) + e, ret, steps, bool(terminated), unplanned))
+    finally:
+        env.close()
+    return out

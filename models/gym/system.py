@@ -1,0 +1,239 @@
+"""A Gymnasium classic-control environment as a :class:`~models.system.System`.
+
+The simulator state ``env.unwrapped.state`` is set directly, so every cell can be sampled, not
+only the ones an episode happens to visit.
+
+* **Grid**: the config's coordinates (uniform bins) plus a flag ``terminated`` in ``{0, 1}``
+  (default 0). The goal is the environment's own termination, not a region typed into the
+  config: a macro step during which ``env.step`` returns ``terminated=True`` ends in a
+  ``terminated = 1`` cell, and those cells are the goal (terminal) cells. MountainCar's
+  ``position >= 0.5`` and Acrobot's tip height thus come from stepping the env.
+* **Macro step**: repeat the control until the cell changes, the env terminates, or
+  ``max_frames`` frames have run; its cost is the number of frames (MountainCar and Acrobot pay
+  one unit of reward per frame, so the SSP cost is minus the return, up to Acrobot's final 0).
+* **Edge**: a value beyond a coordinate's range goes to its outer bin (``meta["clipped"]``).
+* **Starts**: the cells of ``env.reset(seed=s)`` for ``s < resets``.
+* ``meta`` records the env id, the config and ``frames``, the environment frames simulated in all.
+
+Example
+-------
+>>> system = GymSystem.from_env_id("MountainCar-v0")
+>>> system.grid.names, system.actions
+(('position', 'velocity', 'terminated'), ('push_left', 'push_right'))
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from models.errors import ModelError
+from models.grid import Coordinate, StateGrid
+from models.gym.config import GymConfig, GymConfigError, config_from_dict, config_to_dict, load_config
+from models.system import Discretised, StepResult, System, snap_clipped
+
+__all__ = ["GymSystem", "make_env", "TERMINATED"]
+
+#: Name of the goal flag coordinate.
+TERMINATED = "terminated"
+
+
+def make_env(env_id: str, *, unwrapped: bool = False):
+    """``gymnasium.make(env_id)`` (its ``unwrapped`` core if asked), with a one-line error for an unknown id.
+
+    Raises
+    ------
+    ModelError
+        Gymnasium does not know ``env_id`` (the message carries its suggestion) or cannot build it.
+    """
+    import gymnasium
+
+    try:
+        env = gymnasium.make(env_id)
+    except gymnasium.error.Error as exc:
+        raise ModelError(f"unknown Gymnasium environment {env_id!r}: {exc}") from None
+    except (ImportError, TypeError) as exc:
+        raise ModelError(f"cannot build Gymnasium environment {env_id!r}: {exc}") from None
+    return env.unwrapped if unwrapped else env
+
+
+class GymSystem(System):
+    """A Gymnasium environment whose state can be set, sampled cell by cell.
+
+    Parameters
+    ----------
+    config : GymConfig
+
+    Raises
+    ------
+    ModelError
+        Unknown env id, an env without a settable ``unwrapped.state`` of the config's length, or
+        controls that do not fit the env's action space.
+    """
+
+    name = "gym"
+
+    def __init__(self, config: GymConfig) -> None:
+        if not isinstance(config, GymConfig):
+            raise ModelError(f"GymSystem needs a GymConfig, got {type(config).__name__}")
+        self.config = config
+        coords = tuple(Coordinate(c.name, c.centres, c.unit) for c in config.coordinates)
+        self.grid = StateGrid(coords + (Coordinate(TERMINATED, (0.0, 1.0), "", default=0.0),))
+        self.actions = tuple(c.name for c in config.controls)
+        self._low = np.array([c.low for c in config.coordinates])
+        self._width = np.array([c.width for c in config.coordinates])
+        self._env_actions = self._check_env()
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_env_id(cls, env_id: str, config_path: str | Path | None = None) -> GymSystem:
+        """The system of ``env_id`` from ``config_path`` (default: its shipped config)."""
+        if config_path is None:
+            return cls(load_config(env_id))
+        return cls(load_config(config_path, env_id=env_id))
+
+    @classmethod
+    def from_dict(cls, data) -> GymSystem:
+        """The system of a config dict (as stored in a model's ``meta["config"]``)."""
+        return cls(config_from_dict(data, "the model's gym config"))
+
+    @classmethod
+    def from_config(cls, config_path=None) -> GymSystem:
+        """The system described by a TOML config file (it names the env id)."""
+        if config_path is None:
+            raise GymConfigError("the gym system needs an env id or a config file: stmplan extract gym ENV_ID "
+                                 "[--config FILE]")
+        return cls(load_config(config_path))
+
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        """``ENV_ID``; ``--samples`` defaults to the config's ``[extract] samples``."""
+        parser.add_argument("env_id", metavar="ENV_ID", help="Gymnasium environment id, e.g. MountainCar-v0 "
+                                                             "(its shipped config unless --config is given)")
+        parser.set_defaults(samples=None)
+
+    @classmethod
+    def from_args(cls, args) -> GymSystem:
+        """The system of ``stmplan extract gym ENV_ID [--config FILE]``; fills ``args.samples`` from the config."""
+        system = cls.from_env_id(args.env_id, getattr(args, "config", None))
+        if getattr(args, "samples", None) is None:
+            args.samples = system.config.samples
+        return system
+
+    def __getstate__(self) -> dict:
+        state = dict(self.__dict__)
+        state.pop("_probe", None)
+        return state
+
+    def _check_env(self) -> list:
+        cfg = self.config
+        env = make_env(cfg.env_id, unwrapped=True)
+        try:
+            env.reset(seed=0)
+            state = getattr(env, "state", None)
+            try:
+                arr = np.asarray(state, dtype=float)
+            except (TypeError, ValueError):
+                arr = None
+            if state is None or arr is None or arr.ndim != 1:
+                raise ModelError(f"environment {cfg.env_id!r} has no settable simulator state (env.unwrapped.state "
+                                 f"is {type(state).__name__}); only envs like the classic-control family can be "
+                                 f"sampled")
+            if arr.size != len(cfg.coordinates):
+                raise GymConfigError(f"{cfg.env_id}'s state has {arr.size} entries, the config names "
+                                     f"{len(cfg.coordinates)} coordinates ({', '.join(c.name for c in cfg.coordinates)})")
+            return [self._env_action(env.action_space, c) for c in cfg.controls]
+        finally:
+            env.close()
+
+    def _env_action(self, space, control):
+        from gymnasium import spaces
+
+        a = control.action
+        if isinstance(space, spaces.Discrete):
+            if isinstance(a, tuple) or not int(space.start) <= a < int(space.start + space.n):
+                raise GymConfigError(f"control {control.name!r}: action {a!r} is not in {self.config.env_id}'s "
+                                     f"action space {space}")
+            return int(a)
+        if isinstance(space, spaces.Box):
+            v = np.asarray(a if isinstance(a, tuple) else (a,), dtype=space.dtype)
+            if v.shape != space.shape or not space.contains(v):
+                raise GymConfigError(f"control {control.name!r}: action {list(np.ravel(v))} is not in "
+                                     f"{self.config.env_id}'s action space {space}")
+            return v
+        raise GymConfigError(f"{self.config.env_id}'s action space {space} is neither Discrete nor Box")
+
+    # ------------------------------------------------------------------ what the system is
+    def identity(self) -> dict:
+        import gymnasium
+
+        return {"env_id": self.config.env_id, "config": config_to_dict(self.config),
+                "gymnasium": gymnasium.__version__}
+
+    def model_meta(self) -> dict:
+        meta = super().model_meta()
+        meta["env_id"] = self.config.env_id
+        meta["config"] = config_to_dict(self.config)
+        return meta
+
+    def start_cells(self) -> Sequence[int]:
+        env = make_env(self.config.env_id, unwrapped=True)
+        try:
+            cells = set()
+            for s in range(self.config.resets):
+                env.reset(seed=s)
+                cells.add(self.discretise((np.asarray(env.state, dtype=float), False)).cell)
+        finally:
+            env.close()
+        return sorted(cells)
+
+    def is_goal(self, cells: np.ndarray) -> np.ndarray:
+        cells = np.asarray(cells, dtype=np.int64)
+        if cells.size == 0:
+            return np.zeros(cells.shape, dtype=bool)
+        return self.grid.unravel(cells)[..., -1] == 1
+
+    # ------------------------------------------------------------------ how to simulate it
+    def make_simulator(self) -> Any:
+        env = make_env(self.config.env_id, unwrapped=True)
+        env.reset(seed=0)
+        return env
+
+    def draw_state(self, cell: int, rng: np.random.Generator | None) -> Any:
+        idx = self.grid.unravel(int(cell))[:-1].astype(float)
+        u = 0.5 if rng is None else rng.random(idx.size)
+        return self._low + self._width * (idx + u)
+
+    def step(self, sim: Any, state: Any, action: int) -> StepResult:
+        a = self._env_actions[action]
+        cap = self.config.max_frames
+        sim.state = np.array(state, dtype=np.float64)
+        c0 = self.discretise((state, False)).cell
+        frames = 0
+        while True:
+            _, _, terminated, _, _ = sim.step(a)
+            frames += 1
+            s = np.array(sim.state, dtype=np.float64)
+            if terminated:
+                return StepResult((s, True), {"frames": frames, "terminated": True})
+            if frames >= cap or self.discretise((s, False)).cell != c0:
+                return StepResult((s, False), {"frames": frames, "terminated": False})
+
+    def discretise(self, state: Any) -> Discretised:
+        """The cell of ``(env_state, terminated)``."""
+        s, terminated = state
+        return snap_clipped(self.grid, np.append(np.asarray(s, dtype=float), 1.0 if terminated else 0.0))
+
+    def cost(self, cell: int, action: int, record: dict) -> float:
+        return float(record["frames"])
+
+    def summarise(self, records: Sequence[dict]) -> dict:
+        frames = sum(int(r["record"]["frames"]) for r in records)
+        return {"frames": frames, "terminated_samples": sum(bool(r["record"]["terminated"]) for r in records)}
+
+    def cell_of(self, env_state) -> int:
+        """Flat cell of a (not terminated) env state."""
+        return self.discretise((env_state, False)).cell

@@ -1,0 +1,41 @@
+"""``stmplan evaluate MODEL [--episodes N] [--seed S] [--json]``: run a Gymnasium model's optimal policy
+closed loop on the real environment and report its returns."""
+
+from __future__ import annotations
+
+import json
+
+__all__ = ["register", "run"]
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("evaluate", help="run a Gymnasium model's optimal policy on the real environment")
+    p.add_argument("model", help="model file (.npz) written by `stmplan extract gym`")
+    p.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
+    p.add_argument("--seed", type=int, default=0, help="episode e is reset with seed S + e (default 0)")
+    p.add_argument("--json", action="store_true", help="print the statistics as JSON")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from models import load_model
+    from planner.evaluate import evaluate_model
+
+    if args.episodes < 1:
+        raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    model = load_model(args.model)
+    result = evaluate_model(model, episodes=args.episodes, seed=args.seed)
+    s = result.summary()
+    if args.json:
+        print(json.dumps(s, allow_nan=False))
+        return 0
+    frames = "unknown" if s["model_frames"] is None else s["model_frames"]
+    print(f"model: {args.model} ({s['env_id']}, {model.n_states} states, {frames} model frames)")
+    print(f"episodes: {s['episodes']} (seeds {s['seed']}..{s['seed'] + s['episodes'] - 1})")
+    print(f"mean_return: {s['mean_return']:.2f}  std_return: {s['std_return']:.2f}")
+    print(f"success_rate: {s['success_rate']:.2f}  mean_steps: {s['mean_steps']:.1f}")
+    if s["unplanned"]:
+        print(f"unplanned decisions (cell outside the model or hopeless, control 0 used): {s['unplanned']}")
+    return 0

@@ -1,0 +1,130 @@
+"""Closed-loop evaluation of a model's optimal policy on the real environment it was sampled from.
+
+``evaluate_model(model, episodes=100, seed=0)`` solves the model exactly, maps each grid cell to
+its optimal control and runs that controller on the real Gymnasium environment
+(:func:`models.gym.rollout.closed_loop`), reset with seeds ``seed .. seed + episodes - 1``.
+Works for any model written by ``stmplan extract gym``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.errors import ModelError
+from models.transition import TransitionModel
+
+__all__ = ["EvaluationResult", "evaluate_model", "gym_system_of", "cell_policy"]
+
+
+@dataclass(frozen=True)
+class EvaluationResult:
+    """Statistics of closed-loop episodes.
+
+    Attributes
+    ----------
+    env_id : str
+    episodes : int
+    seed : int
+        First reset seed.
+    mean_return, std_return : float
+        Of the episodes' returns (population standard deviation).
+    success_rate : float
+        Fraction of episodes the env terminated (reached its goal) before truncation.
+    mean_steps : float
+        Environment frames per episode.
+    model_frames : int or None
+        Environment frames the model's extraction simulated (``meta["frames"]``).
+    unplanned : int
+        Decisions taken in cells without a planned control, over all episodes.
+    returns : tuple of float
+        Per episode.
+    """
+
+    env_id: str
+    episodes: int
+    seed: int
+    mean_return: float
+    std_return: float
+    success_rate: float
+    mean_steps: float
+    model_frames: int | None
+    unplanned: int
+    returns: tuple[float, ...]
+
+    def summary(self) -> dict:
+        """JSON-ready dict (without the per-episode returns)."""
+        return {"env_id": self.env_id, "episodes": self.episodes, "seed": self.seed,
+                "mean_return": self.mean_return, "std_return": self.std_return,
+                "success_rate": self.success_rate, "mean_steps": self.mean_steps,
+                "model_frames": self.model_frames, "unplanned": self.unplanned}
+
+
+def gym_system_of(model: TransitionModel):
+    """The :class:`models.gym.GymSystem` a model was extracted from (rebuilt from ``meta["config"]``).
+
+    Raises
+    ------
+    ModelError
+        The model was not written by ``stmplan extract gym``, or its grid is not the config's.
+    """
+    meta = model.meta
+    if meta.get("system") != "gym" or "config" not in meta:
+        raise ModelError(f"not a Gymnasium model: meta.system is {meta.get('system')!r} (evaluate needs a model "
+                         f"written by `stmplan extract gym`)")
+    from models.gym.system import GymSystem
+
+    system = GymSystem.from_dict(meta["config"])
+    if system.grid.to_json() != model.grid.to_json() or tuple(system.actions) != tuple(model.actions):
+        raise ModelError("the model's grid or controls differ from its recorded gym config")
+    return system
+
+
+def cell_policy(model: TransitionModel, policy: np.ndarray) -> np.ndarray:
+    """Control per flat grid cell (``-1`` outside the model and where ``policy`` is ``-1``)."""
+    out = np.full(model.grid.n_cells, -1, dtype=np.int64)
+    out[np.asarray(model.cells)] = np.asarray(policy, dtype=np.int64)
+    return out
+
+
+def evaluate_model(model: TransitionModel, *, episodes: int = 100, seed: int = 0, policy: np.ndarray | None = None,
+                   method: str = "auto") -> EvaluationResult:
+    """Run the model's optimal policy closed loop on the real environment.
+
+    Parameters
+    ----------
+    model : TransitionModel
+        Written by ``stmplan extract gym``.
+    episodes : int
+    seed : int
+        Episode ``e`` is reset with ``seed + e``.
+    policy : int array (n_states,), optional
+        A policy of the model to run instead of the optimal one (``-1`` = none).
+    method : str
+        Solver method (:func:`planner.solvers.solve`).
+
+    Raises
+    ------
+    ModelError
+        Not a Gymnasium model, ``episodes < 1``, a policy of the wrong shape.
+    """
+    from models.gym.rollout import closed_loop
+
+    system = gym_system_of(model)
+    if policy is None:
+        from planner.solvers import solve
+
+        policy = solve(model, method=method).policy
+    policy = np.asarray(policy)
+    if policy.shape != (model.n_states,):
+        raise ModelError(f"policy must have shape ({model.n_states},), got {policy.shape}")
+    eps = closed_loop(system, cell_policy(model, policy), episodes=episodes, seed=seed)
+    rets = np.array([e.ret for e in eps])
+    frames = model.meta.get("frames")
+    return EvaluationResult(env_id=system.config.env_id, episodes=len(eps), seed=int(seed),
+                            mean_return=float(rets.mean()), std_return=float(rets.std()),
+                            success_rate=float(np.mean([e.terminated for e in eps])),
+                            mean_steps=float(np.mean([e.steps for e in eps])),
+                            model_frames=None if frames is None else int(frames),
+                            unplanned=int(sum(e.unplanned for e in eps)), returns=tuple(rets.tolist()))
