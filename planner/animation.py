@@ -111,6 +111,8 @@ def scara_animation(planner, start, out, *, refine: bool = False, execute: bool 
     from planner.plan_refine import refine_plan, scara_config
 
     t_start = time.perf_counter()
+    if "config" not in planner.model.meta:
+        raise AnimationError("an animation needs a SCARA model file (its meta holds the plant configuration)")
     config = scara_config(planner.model)
     plan = planner.plan(start)
     names = list(plan.coordinate_names)
