@@ -29,20 +29,10 @@ from typing import Any
 import numpy as np
 
 from planner.cache import cache_key, cached_extract, default_cache_dir, package_versions
+from planner.report import PAPER, render_report, to_jsonable
 
 __all__ = ["ReproduceOptions", "run_reproduce", "cached_extract", "cache_key", "default_cache_dir",
-           "scara_figures", "PAPER"]
-
-#: The paper's numbers (Senda, Fujii & Mano 2004) that the report puts beside ours.
-PAPER = {
-    "eq4_J": [[6, 5, 4], [7, 8, 3], [0, 1, 2]],
-    "vi_ratio": 3.0,
-    "fig3_ratio": "30 to 400, mean about 130 (200 runs)",
-    "scara_kept": ["x", "y", "fx", "fy"],
-    "scara_ratio": "about 30 or more",
-    "fig7_steps": 6,
-    "fig8_steps": 5,
-}
+           "scara_figures", "render_report", "PAPER"]
 
 #: The paper's two starts (Figs. 7 and 8).
 STARTS = {"fig7": {"x": 0.28, "y": 0.28}, "fig8": {"x": 0.49, "y": 0.28}}
@@ -288,8 +278,9 @@ def run_reproduce(options: ReproduceOptions | None = None) -> dict[str, Any]:
         st.done(f"kept {s['kept']}, verified={s['verified']}")
     res["stage_seconds"] = st.times
     res["total_seconds"] = round(time.perf_counter() - st.t0, 2)
-    (out / "results.json").write_text(json.dumps(_jsonable(res), indent=2) + "\n")
-    (out / "report.md").write_text(render_report(res))
+    data = to_jsonable(res)
+    (out / "results.json").write_text(json.dumps(data, indent=2) + "\n")
+    (out / "report.md").write_text(render_report(data))  # derived from exactly what results.json holds
     log(f"done in {res['total_seconds']:.1f} s: {out / 'report.md'}")
     return res
 
@@ -376,198 +367,3 @@ def _paper_candidate(rep, model) -> dict | None:
                 d["worst_control_name"] = model.actions[int(c.worst_control)] if c.worst_control >= 0 else None
             return d
     return None
-
-
-def _candidate_text(c: dict | None) -> str:
-    if c is None:
-        return "the search did not evaluate (x, y, fx, fy)"
-    if c.get("verified"):
-        return "invariant and verified"
-    why = c.get("reason") or ("not values-invariant" if not c.get("values_invariant") else "not verified")
-    pair = c.get("worst_pair_labels")
-    where = f"; worst pair {pair[0]} vs {pair[1]} under `{c.get('worst_control_name')}`" if pair else ""
-    vals = "J* and the optimal policy do not depend on the dropped coordinates" if c.get("values_invariant") else \
-        "J* or the optimal policy depends on the dropped coordinates"
-    return (f"rejected (model check: {why}, statistic {_f(c.get('statistic'))}, p {_f(c.get('p_value'))}{where}; "
-            f"{vals})")
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (np.floating, float)):
-        v = float(x)
-        return v if np.isfinite(v) else str(v)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    return x
-
-
-# ------------------------------------------------------------------ the report
-def _f(v, nd: int = 3) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, bool):
-        return "yes" if v else "no"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    try:
-        x = float(v)
-    except (TypeError, ValueError):
-        return str(v)
-    return f"{x:.{nd}g}" if np.isfinite(x) else str(x)
-
-
-def _ratio_text(r: dict, runs: int) -> str:
-    if not r.get("n"):
-        return f"no run converged on both sides ({runs} runs)"
-    return (f"{_f(r['min'])} to {_f(r['max'])}, mean {_f(r['mean'])}, median {_f(r['median'])} "
-            f"({r['n']} of {runs} runs converged)")
-
-
-def _deviations(res: dict[str, Any]) -> list[str]:
-    """Plain statements of where this run differs from the paper (derived from the numbers, not typed in)."""
-    out = []
-    red, ss = res["reduction"], res["scara_study"]
-    if tuple(red["kept"]) != tuple(PAPER["scara_kept"]):
-        out.append(f"The reduction of the extracted model keeps `{tuple(red['kept'])}`, not the paper's "
-                   f"`(x, y, fx, fy)`: {_candidate_text(red.get('paper_candidate'))}. Planning on the kept "
-                   f"coordinates gives {'the same' if red.get('J_equal') else 'a DIFFERENT'} J as the full model.")
-    if not ss["ratio"].get("n"):
-        out.append("The separate 4-D Q-learner (a table over (x, y, fx, fy) only) converged in no run: on this model "
-                   "(x, y, fx, fy) is not an exact reduction, so what the 4-D learner observes is not a Markov "
-                   "process and its values cannot settle on the reduced J*.")
-    dr, sr = ss["derived"]["ratio"], ss["ratio"]
-    low = [(lbl, r) for lbl, r in (("separate", sr), ("derived", dr)) if r.get("n") and r["mean"] < 30]
-    if low:
-        said = " and ".join(f"{_f(r['mean'])} ({lbl} reading)" for lbl, r in low)
-        out.append(f"The mean 9-D / 4-D Q-learning episode ratio is {said}, below the paper's 'about 30 or more' "
-                   f"(single runs reach {_f(max(r['max'] for _, r in low))}); our 9-D model has "
-                   f"{ss['n_states_full']} states against {ss['n_states_reduced']} in 4-D (alpha's 7 levels), a state "
-                   f"ratio of {_f(ss['n_states_full'] / max(ss['n_states_reduced'], 1))}. See the epsilon table below.")
-    st = res.get("statistical")
-    if st and tuple(st["kept"]) != tuple(PAPER["scara_kept"]):
-        out.append(f"On the model sampled with K={st['samples']} the statistical mode keeps `{tuple(st['kept'])}`: "
-                   f"{_candidate_text(st.get('paper_candidate'))}.")
-    for name, steps in (("fig7", PAPER["fig7_steps"]), ("fig8", PAPER["fig8_steps"])):
-        e = res["execution"][name]
-        if not e["reached"] or e["steps"] != steps:
-            out.append(f"{name}: the Drake execution took {e['steps']} steps ({e['reason']}), the paper {steps}.")
-    return out
-
-
-def render_report(res: dict[str, Any]) -> str:
-    """``report.md`` from the results dict of :func:`run_reproduce`."""
-    m, red, plans, ex = res["maze"], res["reduction"], res["plans"], res["execution"]
-    ss = res["scara_study"]
-    vi_rows = {r["sweep"]: r for r in m["vi"]["rows"]}
-    fr = m["study"]["ratio"]
-    sr = ss["ratio"]
-    dr = ss["derived"]["ratio"]
-    lines = [
-        "# stmplan reproduce: Senda, Fujii & Mano (IROS 2004), end to end",
-        "",
-        f"Total wall time {res['total_seconds']:.1f} s. Every number below was measured in this run "
-        f"(`results.json` holds them all). Versions: "
-        + ", ".join(f"{k} {v}" for k, v in res["versions"].items()) + ".",
-        "",
-        "## The paper's numbers beside ours",
-        "",
-        "| paper | claim | paper's number | ours |",
-        "|---|---|---|---|",
-        f"| Eq. 4 | maze `J*` for every `iz` | `{PAPER['eq4_J']}` | `{[[int(v) for v in r] for r in m['J_iz1']]}` "
-        f"(equal for every iz: {_f(m['eq4_equal'])}) |",
-        f"| III.F | value iteration, full / reduced backups | N = 3 | Jacobi {_f(vi_rows['jacobi']['ratio'])}, "
-        f"Gauss-Seidel {_f(vi_rows['gauss_seidel']['ratio'])}, random order {_f(vi_rows['gauss_seidel_random']['ratio'])} |",
-        f"| Fig. 3 | maze Q-learning, full / reduced episodes | {PAPER['fig3_ratio']} | "
-        f"{_ratio_text(fr, m['study']['settings']['runs'])} |",
-        f"| IV.B | SCARA 9-D reduces to | `(x, y, fx, fy)` conserving the optimal policy | "
-        f"kept `{tuple(red['kept'])}`, dropped `{tuple(red['dropped'])}`, {red['n_states_full']} -> "
-        f"{red['n_states_reduced']} states, verified by policy evaluation: {_f(red['verified'])} |",
-        f"| IV.C | SCARA Q-learning, 9-D / 4-D episodes | {PAPER['scara_ratio']} | "
-        f"{_ratio_text(sr, ss['settings']['runs'])}; separate 4-D learner |",
-        f"| IV.C | same, 4-D by Eq. 6 on the 9-D table (derived reading) | {PAPER['scara_ratio']} | "
-        f"{_ratio_text(dr, ss['derived']['settings']['runs'])} |",
-        f"| Fig. 7 | steps from (0.28, 0.28) | {PAPER['fig7_steps']} | planned {plans['fig7']['steps']}, "
-        f"executed in Drake {ex['fig7']['steps']} (goal reached: {_f(ex['fig7']['reached'])}) |",
-        f"| Fig. 8 | steps from (0.49, 0.28) | {PAPER['fig8_steps']} | planned {plans['fig8']['steps']}, "
-        f"executed in Drake {ex['fig8']['steps']} (goal reached: {_f(ex['fig8']['reached'])}) |",
-    ]
-    if "statistical" in res:
-        s = res["statistical"]
-        lines.append(f"| IV.B (ours) | reduction of a model sampled with K={s['samples']} (statistical mode, "
-                     f"level {s['alpha']}) | - | kept `{tuple(s['kept'])}`, {s['n_states_full']} -> "
-                     f"{s['n_states_reduced']} states, verified: {_f(s['verified'])}; (x, y, fx, fy): "
-                     f"{_candidate_text(s.get('paper_candidate'))} |")
-        if "execution" in s:
-            for name, fig in (("fig7", "Fig. 7"), ("fig8", "Fig. 8")):
-                pl, e = s["plans"][name], s["execution"][name]
-                lines.append(f"| {fig} (ours) | plan on the K={s['samples']} model | {PAPER[name + '_steps']} steps | "
-                             f"most likely path {pl['steps']} steps, expected cost {_f(pl['expected_cost'])}, "
-                             f"P(goal within {pl['steps']} steps) {_f(pl['probability'])}; executed in Drake: "
-                             f"{e['steps']} steps ({e['reason']}) |")
-    dev = _deviations(res)
-    lines += ["", "## Where this run differs from the paper", ""]
-    lines += [f"- {d}" for d in dev] if dev else ["- Nowhere in the rows above."]
-    lines += ["", "## SCARA model", ""]
-    mo = res["model"]
-    lines += [f"- {mo['n_states']} states x {mo['n_actions']} controls, deterministic: {_f(mo['deterministic'])}; "
-              f"{'reused from the cache' if mo['cache_hit'] else 'extracted in this run'} (`{mo['cache']}`, "
-              f"extraction took {_f(mo['extract_seconds'])} s when it ran); sample failures {_f(mo['n_failures'])}, "
-              f"not settled {_f(mo['not_settled'])}, clipped {mo['clipped']}.",
-              f"- Exact solve: method `{res['solve']['method']}`, {_f(res['solve']['seconds'] * 1e3)} ms; "
-              f"reduced model solve {_f(red['reduced_solve_seconds'] * 1e3)} ms; lifted reduced J equals the full J: "
-              f"{_f(red['J_equal'])}.",
-              f"- Reduction search: {red['n_candidates']} candidates ({'exhaustive' if red['exhaustive'] else 'greedy'}), "
-              f"mode {red['mode']}, {_f(red['seconds'])} s; table in `reduction_k1.txt`. The paper's space "
-              f"(x, y, fx, fy): {_candidate_text(red.get('paper_candidate'))}.",
-              "", "## Plans and their execution in Drake", ""]
-    lines += ["| start | planned steps | expected cost | P(goal within steps) | controls | executed steps | "
-              "executed cells = planned | refined duration [s] | refined min clearance [mm] | replay contact | "
-              "replay max deviation [mm] |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-    for name in STARTS:
-        p, e = plans[name], ex[name]
-        r = e.get("refined") or {}
-        dev = r.get("replay_max_deviation")
-        lines.append(
-            f"| ({p['start']['x']}, {p['start']['y']}) | {p['steps']} | {_f(p['expected_cost'])} | "
-            f"{_f(p['probability'])} | `{' '.join(p['controls'])}` | {e['steps']} ({e['reason']}) | "
-            f"{_f(e['same_cells_as_plan'])} | {_f(r.get('duration'))} | "
-            f"{_f(r['min_clearance'] * 1e3) if r.get('min_clearance') is not None else '-'} | "
-            f"{_f(r.get('replay_contact'))} | {_f(dev * 1e3) if dev is not None else '-'} |")
-    lines.append("")
-    lines.append(f"Time per `Planner.plan` call after the one-time solve: "
-                 f"{_f(plans['fig7']['plan_call_seconds'] * 1e6)} us and {_f(plans['fig8']['plan_call_seconds'] * 1e6)} us.")
-    lines += ["", "## Learning studies (settings)", "",
-              f"- Maze (Fig. 3): {m['study']['settings']['runs']} paired runs, seed {m['study']['settings']['seed']}, "
-              f"epsilon {m['study']['settings']['epsilon']}, criterion {m['study']['settings']['criterion']} "
-              f"(tol {m['study']['settings']['tol']}), reduced reading {m['study']['settings']['reduced']}, "
-              f"learning rate {m['study']['settings']['gamma']}, Q0 {m['study']['settings']['q0']}; "
-              f"{_f(m['study']['seconds'])} s.",
-              f"- SCARA (IV.C): {ss['settings']['runs']} paired runs, epsilon {ss['settings']['epsilon']}, criterion "
-              f"{ss['settings']['criterion']}, reduced reading {ss['settings']['reduced']}, learning rate "
-              f"{ss['settings']['gamma']}, discount {ss['settings']['alpha']}, Q0 {ss['settings']['q0']}; "
-              f"{ss['n_states_full']} states (9-D) vs {ss['n_states_reduced']} (4-D); {_f(ss['seconds'])} s. "
-              f"Episodes 9-D: {ss['episodes_full']}; 4-D: {ss['episodes_reduced']} (-1: not converged). "
-              f"Derived reading: 9-D {ss['derived']['episodes_full']}, 4-D {ss['derived']['episodes_reduced']}.",
-              ""]
-    if len(ss.get("sensitivity", [])) > 2:
-        lines += ["SCARA 9-D / 4-D episode ratio against the exploration rate (same runs and seed per row):", "",
-                  "| epsilon | 4-D learner | ratio |", "|---|---|---|"]
-        lines += [f"| {row['epsilon']} | {row['reduced']} | {_ratio_text(row['ratio'], ss['settings']['runs'])} |"
-                  for row in ss["sensitivity"]]
-    lines += ["", "## Figures", ""]
-    figs = {"Fig. 3 (maze Q-learning)": m["fig3"], "SCARA Q-learning 9-D vs 4-D (separate)": ss["figure"],
-            "SCARA Q-learning 9-D vs 4-D (derived)": ss["derived"]["figure"]}
-    figs.update({{"fig6": "Fig. 6", "fig7": "Fig. 7", "fig8": "Fig. 8"}[k]: v for k, v in res["figures"].items()})
-    for label, p in figs.items():
-        lines.append(f"- {label}: ![{label}]({Path(p).name})")
-    lines += ["", "## Stage times [s]", "", "| stage | seconds |", "|---|---|"]
-    lines += [f"| {k} | {v:.1f} |" for k, v in res["stage_seconds"].items()]
-    return "\n".join(lines) + "\n"

@@ -1,0 +1,168 @@
+"""report.md is derived from results.json: every row's verdict, the "differs" section, the candidate wording."""
+
+from __future__ import annotations
+
+import copy
+import json
+import re
+
+import pytest
+
+from planner.report import PAPER, ClaimRow, candidate_text, claim_rows, differing, render_report, report_from_results
+
+
+def _ratio(mean: float, n: int = 4) -> dict:
+    return {"n": n, "min": mean / 2, "median": mean, "mean": mean, "max": mean * 2}
+
+
+def _candidate(**over) -> dict:
+    c = {"dropped": ["alpha"], "kept": ["x", "y", "fx", "fy"], "n_states_reduced": 69, "invariant": True,
+         "reason": "", "statistic": 0.0, "p_value": None, "worst_pair": None, "worst_control": -1,
+         "values_invariant": None, "verified": True, "max_gap": 0.0, "how": "checked"}
+    c.update(over)
+    return c
+
+
+def _study(runs: int, mean: float) -> dict:
+    return {"ratio": _ratio(mean), "settings": {"runs": runs, "seed": 0, "epsilon": 0.1, "criterion": "greedy",
+                                                "tol": 0.0, "reduced": "separate", "gamma": 0.1, "q0": 0.0,
+                                                "alpha": 1.0},
+            "seconds": 1.0, "episodes_full": [10] * runs, "episodes_reduced": [1] * runs}
+
+
+def agreeing_results() -> dict:
+    """A results dict (as in results.json) in which every claim agrees with the paper."""
+    refined = {"success": True, "duration": 2.0, "min_clearance": 0.002, "iterations": 20, "solve_seconds": 0.1,
+               "status": "Solve_Succeeded", "replay_max_deviation": 0.001, "replay_contact": False,
+               "replay_min_clearance": 0.002}
+    plan = {"steps": 6, "expected_cost": 6.0, "probability": 1.0, "controls": ["+x"] * 6, "plan_call_seconds": 1e-5,
+            "start": {"x": 0.28, "y": 0.28}, "reduced_same_path": True, "reduced_steps": 6}
+    ex = {"reached": True, "steps": 6, "reason": "goal", "same_cells_as_plan": True, "refined": refined}
+    ss = {**_study(2, 40.0), "n_states_full": 483, "n_states_reduced": 69, "figure": "out/scara.png",
+          "derived": {**_study(2, 35.0), "figure": "out/scara_derived.png"}, "sensitivity": []}
+    return {
+        "paper": PAPER, "versions": {"stmplan": "0"}, "total_seconds": 12.5,
+        "model": {"n_states": 483, "n_actions": 10, "deterministic": True, "cache": "c.npz", "cache_hit": True,
+                  "extract_seconds": None, "n_failures": 0, "clipped": 0, "not_settled": 0},
+        "solve": {"method": "dijkstra", "seconds": 0.001},
+        "reduction": {"kept": ["x", "y", "fx", "fy"], "dropped": ["alpha"], "n_states_full": 483,
+                      "n_states_reduced": 69, "verified": True, "J_equal": True, "reduced_solve_seconds": 0.001,
+                      "n_candidates": 31, "exhaustive": True, "mode": "exact", "seconds": 0.2,
+                      "paper_candidate": _candidate()},
+        "plans": {"fig7": plan, "fig8": {**copy.deepcopy(plan), "steps": 5, "start": {"x": 0.49, "y": 0.28}}},
+        "execution": {"fig7": ex, "fig8": {**copy.deepcopy(ex), "steps": 5}},
+        "maze": {"J_iz1": [[float(v) for v in r] for r in PAPER["eq4_J"]], "eq4_equal": True,
+                 "vi": {"rows": [{"sweep": s, "ratio": 3.0, "sweeps_full": 4, "sweeps_reduced": 4}
+                                 for s in ("jacobi", "gauss_seidel", "gauss_seidel_random")]},
+                 "study": _study(8, 130.0), "fig3": "out/fig3.png"},
+        "scara_study": ss,
+        "figures": {"fig6": "out/fig6.png", "fig7": "out/fig7.png", "fig8": "out/fig8.png"},
+        "stage_seconds": {"extract": 1.0},
+    }
+
+
+def _differs_section(report: str) -> str:
+    return report.split("## Where this run differs from the paper")[1].split("\n## ")[0]
+
+
+# Each mutation makes exactly one row differ: (row label in the table, the change).
+ONE_ROW_DIFFERS = {
+    "Eq. 4": lambda r: r["maze"]["J_iz1"][0].__setitem__(0, 5.0),
+    "III.F (Jacobi)": lambda r: r["maze"]["vi"]["rows"][0].update(ratio=2.5),
+    "III.F (Gauss-Seidel, random order)": lambda r: r["maze"]["vi"]["rows"][2].update(ratio=2.2),
+    "Fig. 3": lambda r: r["maze"]["study"]["ratio"].update(mean=12.0),
+    "Fig. 3 (none converged)": lambda r: r["maze"]["study"]["ratio"].update(n=0, mean="nan"),
+    "IV.B": lambda r: r["reduction"].update(kept=["x", "y", "alpha", "fx", "fy"], dropped=[]),
+    "IV.C (separate)": lambda r: r["scara_study"]["ratio"].update(mean=7.0),
+    "IV.C (derived)": lambda r: r["scara_study"]["derived"]["ratio"].update(n=0),
+    "Fig. 7": lambda r: r["execution"]["fig7"].update(steps=7),
+    "Fig. 8 (planned)": lambda r: r["plans"]["fig8"].update(steps=6),
+    "Fig. 7 (refinement failed)": lambda r: r["execution"]["fig7"]["refined"].update(success=False),
+    "Fig. 8 (replay contact)": lambda r: r["execution"]["fig8"]["refined"].update(replay_contact=True),
+}
+EXPECTED_ROW = {"Eq. 4": "Eq. 4", "III.F (Jacobi)": "III.F", "III.F (Gauss-Seidel, random order)": "III.F",
+                "Fig. 3": "Fig. 3", "Fig. 3 (none converged)": "Fig. 3", "IV.B": "IV.B", "IV.C (separate)": "IV.C",
+                "IV.C (derived)": "IV.C", "Fig. 7": "Fig. 7", "Fig. 8 (planned)": "Fig. 8",
+                "Fig. 7 (refinement failed)": "Fig. 7 (refined, ours)", "Fig. 8 (replay contact)": "Fig. 8 (refined, ours)"}
+
+
+def test_agreeing_results_differ_nowhere():
+    res = agreeing_results()
+    rows = claim_rows(res)
+    assert [r.verdict for r in rows if r.where == "Fig. 3"] == ["within"]
+    assert differing(rows) == []
+    report = render_report(res)
+    assert "- Nowhere" in _differs_section(report)
+    assert report.count("| **differs** |") == 0
+    # every claim row of the table carries a verdict
+    table = report.split("## The paper's numbers beside ours")[1].split("\n## ")[0]
+    body = [line for line in table.splitlines() if line.startswith("| ") and not line.startswith("| paper |")]
+    assert len(body) == len(rows) and all(re.search(r"\*\*(equal|within)\*\* \|$", line) for line in body)
+
+
+@pytest.mark.parametrize("case", sorted(ONE_ROW_DIFFERS))
+def test_one_row_made_to_differ_appears_in_differs(case):
+    res = agreeing_results()
+    ONE_ROW_DIFFERS[case](res)
+    rows = claim_rows(res)
+    diff = differing(rows)
+    assert len(diff) == 1 and diff[0].where == EXPECTED_ROW[case]
+    report = render_report(res)
+    section = _differs_section(report)
+    assert "Nowhere" not in section
+    items = [line for line in section.splitlines() if line.startswith("- ")]
+    assert len(items) == 1 and items[0].startswith(f"- **{EXPECTED_ROW[case]}**, {diff[0].claim}")
+    assert report.count("| **differs** |") == 1  # the table's verdict of that row, and only of it
+
+
+def test_statistical_rows_are_judged_too():
+    res = agreeing_results()
+    res["statistical"] = {"samples": 8, "alpha": 0.05, "kept": ["x", "y", "fx", "fy"], "n_states_full": 500,
+                          "n_states_reduced": 70, "verified": True, "paper_candidate": _candidate(),
+                          "plans": {"fig7": {"steps": 6, "expected_cost": 6.2, "probability": 0.9},
+                                    "fig8": {"steps": 5, "expected_cost": 5.1, "probability": 0.95}},
+                          "execution": {"fig7": {"reached": True, "steps": 6, "reason": "goal"},
+                                        "fig8": {"reached": True, "steps": 5, "reason": "goal"}}}
+    assert differing(claim_rows(res)) == []
+    res["statistical"]["kept"] = ["x", "y", "alpha", "fx", "fy"]
+    res["statistical"]["execution"]["fig8"].update(reached=False, steps=30, reason="step limit")
+    assert [r.where for r in differing(claim_rows(res))] == ["IV.B (ours)", "Fig. 8 (ours)"]
+
+
+def test_rejected_by_the_model_check_is_never_called_invariant():
+    rejected = _candidate(invariant=False, reason="transition differs", statistic=0.5, values_invariant=True,
+                          verified=True, worst_pair_labels=["(1, 1, -10, 0, 0)", "(1, 1, 0, 0, 0)"],
+                          worst_control_name="+x")
+    text = candidate_text(rejected)
+    assert "invariant" not in text.lower()
+    assert "rejected by the model check" in text and "accepted by the value check" in text
+    assert "verified by policy evaluation" in text
+    res = agreeing_results()
+    res["reduction"]["paper_candidate"] = rejected
+    report = render_report(res)
+    assert "invariant" not in report.lower().replace("values-invariant", "")
+    assert "accepted by the value check" in report
+    # the model check accepting it is what makes it "invariant"
+    assert candidate_text(_candidate()).startswith("invariant (model check")
+    for verified, words in ((False, "failed verification"), (None, "verification not tried")):
+        assert words in candidate_text(_candidate(invariant=False, values_invariant=False, verified=verified))
+
+
+def test_report_from_results_json_and_numpy_values(tmp_path):
+    import numpy as np
+
+    res = agreeing_results()
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps(res))
+    assert report_from_results(path) == render_report(res)
+    raw = copy.deepcopy(res)
+    raw["execution"]["fig7"].update(reached=np.bool_(True), steps=np.int64(6))
+    raw["maze"]["vi"]["rows"][0]["ratio"] = np.float64(3.0)
+    raw["maze"]["study"]["ratio"]["max"] = np.inf
+    assert differing(claim_rows(json.loads(json.dumps(res)))) == []
+    assert render_report(raw).count("| **differs** |") == 0
+
+
+def test_a_verdict_outside_the_three_is_refused():
+    with pytest.raises(ValueError, match="verdict must be one of"):
+        ClaimRow("Eq. 4", "x", "1", "1", "same")
