@@ -32,13 +32,30 @@ import numpy as np
 
 from models.errors import ModelError
 from models.grid import Coordinate, StateGrid
-from models.gym.config import GymConfig, GymConfigError, config_from_dict, config_to_dict, load_config
+from models.gym.config import (
+    GymConfig,
+    GymConfigError,
+    config_from_dict,
+    config_to_dict,
+    load_config,
+    shipped_configs,
+)
 from models.system import Discretised, StepResult, System, snap_clipped
 
-__all__ = ["GymSystem", "make_env", "TERMINATED"]
+__all__ = ["GymSystem", "make_env", "check_env_id", "TERMINATED"]
 
 #: Name of the goal flag coordinate.
 TERMINATED = "terminated"
+
+
+def check_env_id(env_id: str) -> None:
+    """Raise a one-line :class:`ModelError` unless Gymnasium knows ``env_id`` (without building the env)."""
+    import gymnasium
+
+    try:
+        gymnasium.spec(env_id)
+    except gymnasium.error.Error as exc:
+        raise ModelError(f"unknown Gymnasium environment {env_id!r}: {exc}") from None
 
 
 def make_env(env_id: str, *, unwrapped: bool = False):
@@ -92,6 +109,8 @@ class GymSystem(System):
     def from_env_id(cls, env_id: str, config_path: str | Path | None = None) -> GymSystem:
         """The system of ``env_id`` from ``config_path`` (default: its shipped config)."""
         if config_path is None:
+            if env_id not in shipped_configs():
+                check_env_id(env_id)
             return cls(load_config(env_id))
         return cls(load_config(config_path, env_id=env_id))
 
