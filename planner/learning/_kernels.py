@@ -15,6 +15,13 @@ space, the ``separate`` reduced agent and every convergence check:
   ties) - and its greedy set and value are compared with the block's reference
   optimal-action mask and ``J*``. Identity blocks check the table itself.
 
+State-dependent control sets (``TransitionModel.enabled``) need no extra array:
+a disabled action's row of ``P`` is empty, so ``succ_ptr[r + 1] == succ_ptr[r]``
+marks it. When some row is empty, exploration draws uniformly among the actions
+enabled in the true current state, the greedy choice and the ``min`` of the
+target range over the enabled actions of the state concerned; with every action
+enabled the draws and results are exactly those of the unmasked loop.
+
 Randomness is a SplitMix64 stream (one ``uint64`` state per run) so that the
 compiled kernel and the Python twin draw exactly the same numbers: a uniform
 is ``(z >> 11) * 2**-53``, an integer in ``0..n-1`` is ``floor(uniform * n)``.
@@ -71,24 +78,35 @@ class _PyRng:
         return int(self.uniform() * n)
 
 
-def _py_act(Q, o, n_actions, epsilon, rng):
+def _py_all_on(succ_ptr) -> bool:
+    return all(succ_ptr[r + 1] > succ_ptr[r] for r in range(len(succ_ptr) - 1))
+
+
+def _py_on(succ_ptr, i, n_actions, all_on):
+    """Actions enabled in state ``i``."""
+    if all_on:
+        return list(range(n_actions))
+    return [a for a in range(n_actions) if succ_ptr[i * n_actions + a + 1] > succ_ptr[i * n_actions + a]]
+
+
+def _py_act(Q, o, on, epsilon, rng):
     if rng.uniform() < epsilon:
-        return rng.below(n_actions)
+        return on[rng.below(len(on))]
     row = Q[o]
-    best = min(row)
-    ties = [a for a in range(n_actions) if row[a] == best]
+    best = min(row[a] for a in on)
+    ties = [a for a in on if row[a] == best]
     if len(ties) == 1:
         return ties[0]
     return ties[rng.below(len(ties))]
 
 
 def _py_episode(Q, rng, succ_ptr, succ_idx, succ_cdf, cost, terminal, starts, obs_of_state, obs_terminal,
-                n_actions, gamma, alpha, epsilon, max_steps):
+                n_actions, gamma, alpha, epsilon, max_steps, all_on=True):
     i = starts[rng.below(len(starts))]
     steps = 0
     while not terminal[i] and steps < max_steps:
         o = obs_of_state[i]
-        u = _py_act(Q, o, n_actions, epsilon, rng)
+        u = _py_act(Q, o, _py_on(succ_ptr, i, n_actions, all_on), epsilon, rng)
         r = i * n_actions + u
         lo, hi = succ_ptr[r], succ_ptr[r + 1]
         if hi - lo == 1:
@@ -100,7 +118,8 @@ def _py_episode(Q, rng, succ_ptr, succ_idx, succ_cdf, cost, terminal, starts, ob
                 k += 1
             j = succ_idx[k]
         oj = obs_of_state[j]
-        target = cost[i][u] + (0.0 if (terminal[j] or obs_terminal[oj]) else alpha * min(Q[oj]))
+        target = cost[i][u] + (0.0 if (terminal[j] or obs_terminal[oj]) else
+                               alpha * min(Q[oj][a] for a in _py_on(succ_ptr, j, n_actions, all_on)))
         if not obs_terminal[o]:
             Q[o][u] = (1.0 - gamma) * Q[o][u] + gamma * target
         i = j
@@ -142,9 +161,10 @@ def q_episodes_python(Q, rng_state, succ_ptr, succ_idx, succ_cdf, cost, terminal
     args = (succ_ptr.tolist(), succ_idx.tolist(), succ_cdf.tolist(), cost.tolist(), terminal.tolist(), starts.tolist(),
             obs_of_state.tolist(), obs_terminal.tolist())
     n_actions = cost.shape[1]
+    all_on = _py_all_on(args[0])
     steps = trunc = 0
     for _ in range(n_episodes):
-        s, t = _py_episode(Qt, rng, *args, n_actions, gamma, alpha, epsilon, max_steps)
+        s, t = _py_episode(Qt, rng, *args, n_actions, gamma, alpha, epsilon, max_steps, all_on)
         steps += s
         trunc += int(t)
     return np.array(Qt), rng.s, steps, trunc
@@ -160,6 +180,7 @@ def q_run_python(Q, rng_state, succ_ptr, succ_idx, succ_cdf, cost, terminal, sta
            obs_of_state.tolist(), obs_terminal.tolist())
     chk = (set_ptr.tolist(), blk_ptr.tolist(), members.tolist(), ref_J.tolist(), ref_opt.tolist(), blk_skip.tolist())
     n_actions = cost.shape[1]
+    all_on = _py_all_on(env[0])
     n_sets = len(set_ptr) - 1
     last_fail = [0] * n_sets
     held = [0] * n_sets
@@ -168,7 +189,7 @@ def q_run_python(Q, rng_state, succ_ptr, succ_idx, succ_cdf, cost, terminal, sta
     conv_steps = [0] * n_sets
     total_steps = trunc = ep = 0
     while ep < max_episodes:
-        s, t = _py_episode(Qt, rng, *env, n_actions, gamma, alpha, epsilon, max_steps)
+        s, t = _py_episode(Qt, rng, *env, n_actions, gamma, alpha, epsilon, max_steps, all_on)
         ep += 1
         total_steps += s
         trunc += int(t)
@@ -212,14 +233,51 @@ if HAVE_NUMBA:
         return int(_uniform(st) * n)
 
     @_nb.njit(cache=True)
+    def _all_on(succ_ptr):
+        for r in range(succ_ptr.shape[0] - 1):
+            if succ_ptr[r + 1] == succ_ptr[r]:
+                return False
+        return True
+
+    @_nb.njit(cache=True)
+    def _masked_min(Q, o, succ_ptr, i, n_actions):
+        # min over the actions enabled in state i of Q[o, :]
+        m = np.inf
+        for a in range(n_actions):
+            r = i * n_actions + a
+            if succ_ptr[r + 1] > succ_ptr[r] and Q[o, a] < m:
+                m = Q[o, a]
+        return m
+
+    @_nb.njit(cache=True)
+    def _masked_act(Q, st, o, succ_ptr, i, n_actions, epsilon, ties):
+        nt = 0
+        if _uniform(st) < epsilon:
+            for a in range(n_actions):
+                r = i * n_actions + a
+                if succ_ptr[r + 1] > succ_ptr[r]:
+                    ties[nt] = a
+                    nt += 1
+            return ties[_below(st, nt)]
+        best = _masked_min(Q, o, succ_ptr, i, n_actions)
+        for a in range(n_actions):
+            r = i * n_actions + a
+            if succ_ptr[r + 1] > succ_ptr[r] and Q[o, a] == best:
+                ties[nt] = a
+                nt += 1
+        return ties[0] if nt == 1 else ties[_below(st, nt)]
+
+    @_nb.njit(cache=True)
     def _episode(Q, st, succ_ptr, succ_idx, succ_cdf, cost, terminal, starts, obs_of_state, obs_terminal,
-                 gamma, alpha, epsilon, max_steps, ties):
+                 gamma, alpha, epsilon, max_steps, ties, all_on):
         n_actions = Q.shape[1]
         i = starts[_below(st, starts.shape[0])]
         steps = 0
         while (not terminal[i]) and steps < max_steps:
             o = obs_of_state[i]
-            if _uniform(st) < epsilon:
+            if not all_on:
+                u = _masked_act(Q, st, o, succ_ptr, i, n_actions, epsilon, ties)
+            elif _uniform(st) < epsilon:
                 u = _below(st, n_actions)
             else:
                 best = Q[o, 0]
@@ -246,10 +304,13 @@ if HAVE_NUMBA:
             oj = obs_of_state[j]
             target = cost[i, u]
             if not (terminal[j] or obs_terminal[oj]):
-                m = Q[oj, 0]
-                for a in range(1, n_actions):
-                    if Q[oj, a] < m:
-                        m = Q[oj, a]
+                if all_on:
+                    m = Q[oj, 0]
+                    for a in range(1, n_actions):
+                        if Q[oj, a] < m:
+                            m = Q[oj, a]
+                else:
+                    m = _masked_min(Q, oj, succ_ptr, j, n_actions)
                 target += alpha * m
             if not obs_terminal[o]:
                 Q[o, u] = (1.0 - gamma) * Q[o, u] + gamma * target
@@ -288,11 +349,12 @@ if HAVE_NUMBA:
                    gamma, alpha, epsilon, max_steps, n_episodes):
         """Run ``n_episodes`` episodes in place on ``Q`` and the 1-element state ``st``; returns (steps, truncated)."""
         ties = np.empty(Q.shape[1], dtype=np.int64)
+        all_on = _all_on(succ_ptr)
         steps = 0
         trunc = 0
         for _ in range(n_episodes):
             s, t = _episode(Q, st, succ_ptr, succ_idx, succ_cdf, cost, terminal, starts, obs_of_state, obs_terminal,
-                            gamma, alpha, epsilon, max_steps, ties)
+                            gamma, alpha, epsilon, max_steps, ties, all_on)
             steps += s
             trunc += t
         return steps, trunc
@@ -310,6 +372,7 @@ if HAVE_NUMBA:
         """
         n_sets = set_ptr.shape[0] - 1
         ties = np.empty(Q.shape[1], dtype=np.int64)
+        all_on = _all_on(succ_ptr)
         last_fail = np.zeros(n_sets, dtype=np.int64)
         held = np.zeros(n_sets, dtype=np.int64)
         relapses = np.zeros(n_sets, dtype=np.int64)
@@ -320,7 +383,7 @@ if HAVE_NUMBA:
         ep = 0
         while ep < max_episodes:
             s, t = _episode(Q, st, succ_ptr, succ_idx, succ_cdf, cost, terminal, starts, obs_of_state, obs_terminal,
-                            gamma, alpha, epsilon, max_steps, ties)
+                            gamma, alpha, epsilon, max_steps, ties, all_on)
             ep += 1
             total_steps += s
             trunc += t

@@ -94,8 +94,11 @@ class ModelEnv:
 
     Notes
     -----
-    ``info`` carries the true ``"state"`` (and ``"steps"``). The stage cost is
-    the model's expected cost ``cost[i, u]`` (the maze's ``g`` does not depend on ``j``).
+    ``info`` carries the true ``"state"``, ``"steps"`` and the ``"action_mask"`` of
+    that state (``int8`` array of ``n_actions``, 1 = enabled: the model's control set
+    ``U(i)``, Gymnasium's convention for ``Discrete.sample(mask=...)``). Stepping a
+    disabled action is an error. The stage cost is the model's expected cost
+    ``cost[i, u]`` (the maze's ``g`` does not depend on ``j``).
     """
 
     def __init__(self, model: TransitionModel, *, start_states: Sequence[int] | None = None, max_steps: int = 10_000,
@@ -118,6 +121,8 @@ class ModelEnv:
         cs = np.cumsum(P.data)  # cumulative per row, last entry forced to 1
         self._cdf = cs - np.repeat(np.r_[0.0, cs][P.indptr[:-1]], np.diff(P.indptr))
         self._cdf[P.indptr[1:][np.diff(P.indptr) > 0] - 1] = 1.0
+        self._mask = np.ascontiguousarray(model.enabled, dtype=np.int8)
+        self._mask.flags.writeable = False
         self.np_random = np.random.default_rng()
         self.state = -1
         self.steps = 0
@@ -141,7 +146,7 @@ class ModelEnv:
         else:
             i = int(self.start_states[self.np_random.integers(self.start_states.size)])
         self.state, self.steps = i, 0
-        return int(self.observe[i]), {"state": i, "steps": 0}
+        return int(self.observe[i]), {"state": i, "steps": 0, "action_mask": self._mask[i].copy()}
 
     def step(self, action: int) -> tuple[int, float, bool, bool, dict]:
         """Apply ``action``; returns ``(observation, cost, terminated, truncated, info)``."""
@@ -153,6 +158,9 @@ class ModelEnv:
         i = self.state
         r = i * self.n_actions + u
         lo, hi = self._ptr[r], self._ptr[r + 1]
+        if hi == lo:  # only a disabled action has an empty row
+            raise ModelError(f"action {u} ({self.model.actions[u]!r}) is disabled in state {i} "
+                             f"{self.model.state_label(i)}")
         if hi - lo == 1:
             j = int(self._idx[lo])
         else:
@@ -163,7 +171,8 @@ class ModelEnv:
         self.steps += 1
         terminated = bool(self.model.terminal[j])
         truncated = (not terminated) and self.steps >= self.max_steps
-        return int(self.observe[j]), cost, terminated, truncated, {"state": j, "steps": self.steps}
+        return int(self.observe[j]), cost, terminated, truncated, {"state": j, "steps": self.steps,
+                                                                   "action_mask": self._mask[j].copy()}
 
 
 def as_gymnasium(env: Environment):

@@ -14,6 +14,10 @@ Choices the paper does not make (it has no such learner):
   the nearest untried pair: systematic exploration, as R-max does;
 * an observation is terminal once the environment has reported ``terminated``
   on arriving in it;
+* **control sets**: the agent acts only among the actions the environment's
+  ``info["action_mask"]`` enables (exploration and greedy choice alike); an
+  action never enabled at a visited observation is disabled in the learned
+  model, one enabled but untried is optimistic as above;
 * **re-solving**: immediately after any transition that changes the learned
   model - a pair tried for the first time, a new successor, a new terminal
   observation, or any count of a row that has shown more than one successor
@@ -111,6 +115,7 @@ class _Learner:
         self.N = np.zeros((n_rows, n_actions, n_rows), dtype=np.int64)
         self.csum = np.zeros((n_rows, n_actions))
         self.term = np.zeros(n_rows, dtype=bool)
+        self.allowed = np.zeros((n_rows, n_actions), dtype=bool)  # actions seen enabled at each observation
         self.solves = 0
         self.solve()
 
@@ -119,8 +124,10 @@ class _Learner:
 
         n, m = self.n, self.m
         tot = self.N.sum(axis=2)
+        # Observations never visited may take every action; visited ones only those seen enabled.
+        on = np.where(self.allowed.any(axis=1)[:, None], self.allowed, True) | self.term[:, None]
         seen = (tot > 0) & ~self.term[:, None]
-        unseen = (tot == 0) & ~self.term[:, None]
+        unseen = (tot == 0) & ~self.term[:, None] & on
         D = np.zeros((n + 1, m, n + 1))
         D[:n, :, :n] = np.where(seen[:, :, None], self.N / np.maximum(tot, 1)[:, :, None], 0.0)
         D[:n, :, n] = unseen                                      # untried pair -> optimistic goal
@@ -131,7 +138,8 @@ class _Learner:
         cost[:n] = np.where(seen, self.csum / np.maximum(tot, 1), np.where(unseen, self.o.optimistic_cost, 0.0))
         P = sp.csr_matrix(D.reshape((n + 1) * m, n + 1))
         terminal = np.r_[self.term, True]
-        learned = TransitionModel.from_arrays(P, cost, terminal)
+        enabled = None if on.all() else np.vstack([on, np.ones((1, m), dtype=bool)])
+        learned = TransitionModel.from_arrays(P, cost, terminal, enabled=enabled)
         res = solve(learned)
         self.solves += 1
         Q = np.asarray(res.Q, dtype=float)[:n]
@@ -140,10 +148,28 @@ class _Learner:
         self.greedy = Q <= lo + 1e-9 * (1.0 + np.abs(lo))
         self.Q = np.where(self.greedy, lo, Q)  # exact ties among the optimal actions, for the checks
 
-    def act(self, o: int, rng: np.random.Generator) -> int:
+    def see(self, o: int, mask) -> np.ndarray | None:
+        """Record the actions enabled at observation ``o`` (re-solving if that changes the learned model).
+
+        Returns their indices, ``None`` if all are enabled.
+        """
+        mask = np.ones(self.m, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        before = self.allowed[o].copy() if self.allowed[o].any() else np.ones(self.m, dtype=bool)
+        self.allowed[o] |= mask
+        if not self.term[o] and not np.array_equal(before, self.allowed[o]):
+            self.solve()
+        return None if mask.all() else np.flatnonzero(mask)
+
+    def act(self, o: int, rng: np.random.Generator, on: np.ndarray | None = None) -> int:
         if rng.random() < self.o.epsilon:
-            return int(rng.integers(self.m))
-        choices = np.flatnonzero(self.greedy[o])
+            return int(rng.integers(self.m)) if on is None else int(on[rng.integers(on.size)])
+        if on is None:
+            choices = np.flatnonzero(self.greedy[o])
+        else:  # greedy among the enabled actions (an observation's states may differ in U(i))
+            choices = on[self.greedy[o, on]]
+            if choices.size == 0:
+                q = self.Q[o, on]
+                choices = on[q == q.min()]
         return int(choices[0]) if choices.size == 1 else int(choices[rng.integers(choices.size)])
 
     def observe(self, o: int, u: int, cost: float, oj: int, terminated: bool) -> bool:
@@ -206,10 +232,11 @@ def model_based_learning(model: TransitionModel, options: ModelLearnerOptions | 
     steps = trunc = ep = 0
     checked_at, verdicts = -1, []
     while ep < options.max_episodes:
-        o, _ = env.reset()
+        o, info = env.reset()
         while True:
-            u = agent.act(o, rng)
-            oj, cost, terminated, truncated, _ = env.step(u)
+            on = agent.see(o, info.get("action_mask"))
+            u = agent.act(o, rng, on)
+            oj, cost, terminated, truncated, info = env.step(u)
             if agent.observe(o, u, cost, oj, terminated):
                 agent.solve()
             steps += 1

@@ -6,7 +6,10 @@ Conventions (the paper's maze section III.B, and what it leaves open):
 
 * ``Q = q0`` at non-terminal pairs, ``Q = 0`` at terminal states (never updated);
 * epsilon-greedy: with probability ``epsilon`` a uniformly random action,
-  otherwise a greedy one, uniformly at random among exact ties;
+  otherwise a greedy one, uniformly at random among exact ties; both, and the
+  ``min`` of the target, range over the actions enabled in the true state
+  (``TransitionModel.enabled``; a disabled pair is never picked and its table
+  entry is ``inf`` when the action is disabled in every state of the row);
 * every episode starts in a uniformly random non-terminal state and runs to a
   terminal state or ``max_steps`` steps (then it is counted as truncated);
 * after every episode the convergence criterion is evaluated:
@@ -305,8 +308,14 @@ def compile_problem(model: TransitionModel, options: QLearningOptions, *, ref: O
 
 
 def initial_table(problem: CompiledProblem) -> np.ndarray:
-    """``q0`` everywhere, 0 on terminal rows."""
-    Q = np.full((problem.n_rows, problem.env[3].shape[1]), float(problem.options.q0))
+    """``q0`` everywhere, 0 on terminal rows; ``inf`` where an action is disabled in every state of the row."""
+    m = problem.env[3].shape[1]
+    Q = np.full((problem.n_rows, m), float(problem.options.q0))
+    on = np.diff(problem.env[0]).reshape(-1, m) > 0  # a disabled action's row of P is empty
+    if not on.all():
+        on_row = np.zeros((problem.n_rows, m), dtype=bool)
+        np.logical_or.at(on_row, problem.env[6], on)
+        Q[~on_row] = np.inf
     Q[problem.obs_terminal] = 0.0
     return Q
 
@@ -366,6 +375,22 @@ def q_learning(model: TransitionModel, options: QLearningOptions | None = None, 
     return run_compiled(problem, seed_state(seed), engine=engine)
 
 
+def _enabled_actions(info, n_actions: int) -> np.ndarray | None:
+    """Indices of the actions an ``info["action_mask"]`` enables; ``None`` when there is no mask or all are."""
+    mask = info.get("action_mask") if isinstance(info, dict) else None
+    if mask is None:
+        return None
+    mask = np.asarray(mask, dtype=bool)
+    if mask.shape != (n_actions,):
+        raise ValueError(f"info['action_mask'] must have shape ({n_actions},), got {mask.shape}")
+    if mask.all():
+        return None
+    on = np.flatnonzero(mask)
+    if on.size == 0:
+        raise ValueError("info['action_mask'] enables no action")
+    return on
+
+
 def seed_state(seed: int | np.random.SeedSequence | None) -> int:
     """64-bit kernel state from a seed (via ``np.random.SeedSequence``)."""
     ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
@@ -399,6 +424,11 @@ def q_learning_env(env, options: QLearningOptions | None = None, *, episodes: in
     Q : float array (n_observations, n_actions)
     steps : int array (episodes,)
         Steps of each episode.
+
+    Notes
+    -----
+    An environment whose ``info`` carries an ``"action_mask"`` (as :class:`~planner.learning.env.ModelEnv`
+    does) restricts the exploration, the greedy choice and the target's ``min`` to the actions it enables.
     """
     o = QLearningOptions() if options is None else options
     if int(episodes) < 1:
@@ -410,18 +440,23 @@ def q_learning_env(env, options: QLearningOptions | None = None, *, episodes: in
     Q[term] = 0.0
     steps = np.zeros(int(episodes), dtype=np.int64)
     for e in range(int(episodes)):
-        obs, _ = env.reset(seed=seed) if e == 0 else env.reset()
+        obs, info = env.reset(seed=seed) if e == 0 else env.reset()
+        on = _enabled_actions(info, env.n_actions)
         while True:
             if rng.random() < o.epsilon:
-                u = int(rng.integers(env.n_actions))
+                u = int(rng.integers(env.n_actions)) if on is None else int(on[rng.integers(on.size)])
             else:
-                ties = np.flatnonzero(Q[obs] == Q[obs].min())
+                row = Q[obs] if on is None else Q[obs, on]
+                ties = np.flatnonzero(row == row.min())
+                if on is not None:
+                    ties = on[ties]
                 u = int(ties[0]) if ties.size == 1 else int(ties[rng.integers(ties.size)])
-            nxt, cost, terminated, truncated, _ = env.step(u)
+            nxt, cost, terminated, truncated, info = env.step(u)
+            on = _enabled_actions(info, env.n_actions)
             if terminated and not term[nxt]:
                 term[nxt] = True
                 Q[nxt] = 0.0
-            target = cost + (0.0 if term[nxt] else o.alpha * Q[nxt].min())
+            target = cost + (0.0 if term[nxt] else o.alpha * (Q[nxt] if on is None else Q[nxt, on]).min())
             if not term[obs]:
                 Q[obs, u] = (1.0 - o.gamma) * Q[obs, u] + o.gamma * target
             steps[e] += 1
