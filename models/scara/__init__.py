@@ -5,7 +5,9 @@
   ``damping_matrix`` (numpy);
 * :mod:`models.scara.grid` -- :func:`scara_grid` (the 9 coordinates of Eq. 7), :func:`discretise`;
 * :mod:`models.scara.plant` -- :class:`~models.scara.plant.ScaraSimulator` (the Drake diagram, one step);
-* :mod:`models.scara.extract` -- :func:`~models.scara.extract.extract_model` (sampling -> TransitionModel).
+* :mod:`models.scara.system` -- :class:`~models.scara.system.ScaraSystem`, the task as a :class:`models.system.System`;
+* :mod:`models.scara.extract` -- :func:`~models.scara.extract.extract_model` (sampling -> TransitionModel through the
+  generic :func:`models.extract.extract`).
 
 Importing this package never imports pydrake: configuration, kinematics and grid are
 numpy only; :mod:`models.scara.plant` imports Drake, and :mod:`models.scara.extract` imports
@@ -35,6 +37,7 @@ from models.scara.config import (
     wall_rectangles,
 )
 from models.scara.grid import COORDINATES, discretise, scara_grid
+from models.scara.system import ScaraSystem
 
 __all__ = [
     "COORDINATES",
@@ -44,6 +47,7 @@ __all__ = [
     "GridConfig",
     "Rectangle",
     "ScaraConfig",
+    "ScaraSystem",
     "SimConfig",
     "WallConfig",
     "config_from_dict",

@@ -122,11 +122,13 @@ def build_system(args):
 def run(args) -> int:
     from models.extract import extract, file_lock, remove_shards
 
-    _positive("samples", args.samples)
     _positive("seed", args.seed, 0)
     for name in ("workers", "dask_workers", "max_states", "chunk_size"):
         _positive(name.replace("_", "-"), getattr(args, name))
-    system = build_system(args)
+    system = build_system(args)  # may fill args.samples from the system's config (a system default of None)
+    if args.samples is None:
+        args.samples = 1
+    _positive("samples", args.samples)
     out = Path(args.output)
     shard_dir = Path(args.shard_dir) if args.shard_dir else out.with_name(out.name + ".shards")
     out.parent.mkdir(parents=True, exist_ok=True)
