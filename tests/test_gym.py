@@ -174,6 +174,22 @@ def test_system_shape_draws_and_macro_step(tiny_system):
     assert s.cost(cell, 1, {"frames": 7, "terminated": False}) == 7.0
 
 
+def test_fast_discretise_is_snap_clipped(tiny_system):
+    from models.system import snap_clipped
+
+    s = tiny_system
+    rng = np.random.default_rng(1)
+    pos = np.r_[rng.uniform(-1.4, 0.8, 300), np.asarray(s.grid["position"].values), -1.2, 0.6, -1.0]
+    vel = np.r_[rng.uniform(-0.09, 0.09, 300), np.linspace(-0.07, 0.07, 8)[rng.integers(0, 8, 303)]]
+    mids = 0.5 * (np.asarray(s.grid["position"].values)[1:] + np.asarray(s.grid["position"].values)[:-1])
+    pos[:mids.size] = mids                                          # exactly on bin edges
+    for p, v in zip(pos, vel):
+        for t in (False, True):
+            assert s.discretise((np.array([p, v]), t)) == snap_clipped(s.grid, [p, v, float(t)])
+    for cell in range(s.grid.n_cells):
+        np.testing.assert_allclose(s.draw_state(cell, None), s.grid.values_of(s.grid.unravel(cell))[:-1])
+
+
 def test_system_pickles_and_starts_in_the_reset_region(tiny_system):
     import pickle
 

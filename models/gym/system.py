@@ -24,6 +24,8 @@ Example
 
 from __future__ import annotations
 
+import bisect
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -103,6 +105,18 @@ class GymSystem(System):
         self._low = np.array([c.low for c in config.coordinates])
         self._width = np.array([c.width for c in config.coordinates])
         self._env_actions = self._check_env()
+        self._fast_bins()
+
+    def _fast_bins(self) -> None:
+        # The bins of snap_clipped (nearest centre, halfway goes up; outer edges half a bin out), as plain
+        # floats for the per-frame test of the macro step: bisect on the same midpoints numpy searches.
+        self._mids, self._edges = [], []
+        for c in self.grid.coordinates:
+            v = np.asarray(c.values, dtype=float)
+            self._mids.append((0.5 * (v[1:] + v[:-1])).tolist())
+            self._edges.append((float(v[0] - 0.5 * (v[1] - v[0])), float(v[-1] + 0.5 * (v[-1] - v[-2]))))
+        shape = self.grid.shape
+        self._strides = [int(np.prod(shape[k + 1:], dtype=np.int64)) for k in range(len(shape))]
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -141,11 +155,6 @@ class GymSystem(System):
         if getattr(args, "samples", None) is None:
             args.samples = system.config.samples
         return system
-
-    def __getstate__(self) -> dict:
-        state = dict(self.__dict__)
-        state.pop("_probe", None)
-        return state
 
     def _check_env(self) -> list:
         cfg = self.config
@@ -222,7 +231,11 @@ class GymSystem(System):
         return env
 
     def draw_state(self, cell: int, rng: np.random.Generator | None) -> Any:
-        idx = self.grid.unravel(int(cell))[:-1].astype(float)
+        rest, idx = int(cell), []
+        for stride in self._strides[:-1]:
+            k, rest = divmod(rest, stride)
+            idx.append(k)
+        idx = np.asarray(idx, dtype=float)
         u = 0.5 if rng is None else rng.random(idx.size)
         return self._low + self._width * (idx + u)
 
@@ -244,7 +257,18 @@ class GymSystem(System):
     def discretise(self, state: Any) -> Discretised:
         """The cell of ``(env_state, terminated)``."""
         s, terminated = state
-        return snap_clipped(self.grid, np.append(np.asarray(s, dtype=float), 1.0 if terminated else 0.0))
+        values = [float(x) for x in np.ravel(s)] + [1.0 if terminated else 0.0]
+        if len(values) != len(self._mids):
+            return snap_clipped(self.grid, values)  # its one-line error
+        cell, clipped = 0, []
+        for k, x in enumerate(values):
+            if not math.isfinite(x):
+                return snap_clipped(self.grid, values)
+            lo, hi = self._edges[k]
+            if not lo <= x < hi:
+                clipped.append(self.grid.names[k])
+            cell += bisect.bisect_right(self._mids[k], x) * self._strides[k]
+        return Discretised(cell, tuple(clipped))
 
     def cost(self, cell: int, action: int, record: dict) -> float:
         return float(record["frames"])
