@@ -2,10 +2,15 @@
 
 ``maze``: the paper's 3x3x3 maze. ``random_ssp``: a small random
 stochastic shortest-path model from explicit parameters (used with
-hypothesis strategies in the solver and Storm tests).
+hypothesis strategies in the solver and Storm tests). ``scara_k1``: the
+SCARA model extracted with K = 1 in this session (once, through the
+reproduce cache under the session's temporary folder), so that expected
+plans come from an extraction, not from numbers copied from an earlier run.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +18,20 @@ import scipy.sparse as sp
 
 from models.maze import paper_maze
 from models.transition import TransitionModel
+
+
+def session_model_cache(tmp_path_factory) -> Path:
+    """The per-session model cache shared by the SCARA tests (one K=1 extraction per session)."""
+    return tmp_path_factory.getbasetemp() / "stmplan-model-cache"
+
+
+@pytest.fixture(scope="session")
+def scara_k1(tmp_path_factory) -> tuple[TransitionModel, Path]:
+    """``(model, path)``: the SCARA model extracted with K = 1 (cell centres), seed 0, in this session."""
+    from planner.cache import cached_extract
+
+    model, path, _ = cached_extract(samples=1, seed=0, cache_dir=session_model_cache(tmp_path_factory), workers=2)
+    return model, path
 
 
 @pytest.fixture

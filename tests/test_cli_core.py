@@ -102,7 +102,8 @@ def test_export_writes_files_storm_reads(tmp_path, capsys):
     assert main(["export", str(path), "--format", "drn", "-o", str(tmp_path / "drn"), "--basename", "maze"]) == 0
     printed = capsys.readouterr().out
     assert str(tmp_path / "drn" / "maze.drn") in printed
-    stormpy = pytest.importorskip("stormpy")
+    import stormpy
+
     sm = stormpy.build_model_from_drn(tmp_path / "drn" / "maze.drn")
     assert sm.nr_states == 27 and sm.nr_choices == 162
 

@@ -5,13 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytest.importorskip("casadi")
-pytest.importorskip("pydrake")
-
-from models.scara import kinematics  # noqa: E402
-from models.scara.config import ArmConfig, ScaraConfig  # noqa: E402
-from models.scara.dynamics import ArmParameters, build_dynamics, mass_matrix_coefficients, numeric  # noqa: E402
-from models.scara.replay import build_arm_plant  # noqa: E402
+from models.scara import kinematics
+from models.scara.config import ArmConfig, ScaraConfig
+from models.scara.dynamics import ArmParameters, build_dynamics, mass_matrix_coefficients, numeric
+from models.scara.replay import build_arm_plant
 
 # A non-default arm too, so nothing can be tuned to the defaults.
 CONFIGS = [ScaraConfig(), ScaraConfig(arm=ArmConfig(base=(0.05, -0.02), link_lengths=(0.35, 0.45, 0.12),
@@ -52,7 +49,8 @@ def test_casadi_dynamics_match_our_drake_plant(index):
 
 @pytest.mark.slow
 def test_casadi_dynamics_match_the_extraction_plant():
-    plant_module = pytest.importorskip("models.scara.plant")
+    import models.scara.plant as plant_module
+
     config = ScaraConfig()
     sim = plant_module.ScaraSimulator(config)
     _drake_checks(config, sim.plant, sim.peg, build_dynamics(config), seed=7, n=10)

@@ -8,15 +8,14 @@ import re
 import numpy as np
 import pytest
 import scipy.sparse as sp
+import stormpy
+import stormpy.environments as storm_env
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from models import ModelError, TransitionModel
 from models.export import EXPORT_FORMATS, export, export_drn, export_prism, export_storm
 from models.maze import paper_maze
-
-stormpy = pytest.importorskip("stormpy")
-import stormpy.environments as storm_env  # noqa: E402
 
 EQ4_J = np.array([[6, 5, 4], [7, 8, 3], [0, 1, 2]], dtype=float)
 RMIN = 'Rmin=? [F "goal"]'

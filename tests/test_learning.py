@@ -125,7 +125,8 @@ def test_stochastic_env_frequencies():
 
 # --------------------------------------------------------------------- Eq. 6
 def test_eq6_matches_reduction_project_values(maze):
-    project_values = pytest.importorskip("reduction.project").project_values
+    from reduction.project import project_values
+
     rng = np.random.default_rng(0)
     for keep in all_subsets(maze.coordinate_names):
         bl = blocks_for(maze, keep)
@@ -315,7 +316,8 @@ def test_q_learning_against_the_environment_protocol(maze, ref):
 @pytest.mark.parametrize("crit", ["policy", "value"])
 def test_kernel_derived_check_agrees_with_reduction_project_values(maze, ref, crit):
     """The in-kernel Eq. 6 check equals Eq. 6 by reduction.project_values followed by the criterion."""
-    project_values = pytest.importorskip("reduction.project").project_values
+    from reduction.project import project_values
+
     o = QLearningOptions(criterion=crit, tol=0.5)
     p = compile_problem(maze, o, ref=ref, derived=("ix", "iy"))
     set_ptr, blk_ptr, members, ref_J, ref_opt, blk_skip = (a.tolist() for a in p.checks)

@@ -141,7 +141,6 @@ def test_stochastic_probability_two_oracles():
 
 
 def test_reduced_planner_on_maze():
-    pytest.importorskip("reduction")
     p = Planner(paper_maze(), PlannerOptions(reduce=True))
     assert tuple(p.reduction.kept) == ("ix", "iy")
     assert p.reduction.verified

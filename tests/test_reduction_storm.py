@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import stormpy
+import stormpy.transformations as tf
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_reduction_beds import planted_model
@@ -11,9 +13,6 @@ from test_reduction_beds import planted_model
 from models.export import to_stormpy
 from models.maze import paper_maze
 from reduction import search
-
-stormpy = pytest.importorskip("stormpy")
-import stormpy.transformations as tf  # noqa: E402
 
 
 def compare_with_storm(model, initial: int = 0):

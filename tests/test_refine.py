@@ -3,18 +3,13 @@
 from __future__ import annotations
 
 import math
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-pytest.importorskip("casadi")
-pytest.importorskip("pydrake")
-
-from models.scara import kinematics  # noqa: E402
-from models.scara.config import ScaraConfig, wall_rectangles  # noqa: E402
-from planner.refine import RefineError, RefineOptions, refine_path, validate_in_drake  # noqa: E402
+from models.scara import kinematics
+from models.scara.config import ScaraConfig, wall_rectangles
+from planner.refine import RefineError, RefineOptions, refine_path, validate_in_drake
 
 CONFIG = ScaraConfig()
 
@@ -24,14 +19,10 @@ def cells(path):
     return [(0.28 + 0.03 * (ix - 1), 0.28 + 0.03 * (iy - 1)) for ix, iy in path]
 
 
-# The discrete plans of Figs. 7 and 8 as the extracted K=1 model gives them (6 steps from (1, 1), 5 from
-# (8, 1), to the goal (5, 5)); test_waypoints_from_the_extracted_model re-derives them when the model exists.
-PLANS = {
-    "from_1_1": cells([(1, 1), (2, 1), (3, 1), (4, 2), (5, 3), (5, 4), (5, 5)]),
-    "from_8_1": cells([(8, 1), (7, 2), (6, 2), (5, 3), (5, 4), (5, 5)]),
-}
+#: The paper's two starts (Figs. 7 and 8) and their step counts; the plans themselves come from the K=1
+#: model extracted in this session (conftest.scara_k1), re-derived by a tiny value iteration (_model_plan).
+STARTS = {"from_1_1": ((0.28, 0.28), 6), "from_8_1": ((0.49, 0.28), 5)}
 OTHER_PLAN = cells([(1, 1), (2, 2), (3, 2), (4, 2), (5, 3), (5, 4), (5, 5)])  # another 6-step route
-MODEL_FILE = Path("/work/coord/scara_k1.npz")
 REPLAY_TOLERANCE = 1e-3  # m: stated bound on the replayed peg's deviation from the refined path
 
 
@@ -54,13 +45,13 @@ def _dense_clearance(q, qd, t, config, per_interval=50):
 
 
 @pytest.fixture(scope="module")
-def refined():
-    return {name: refine_path(wp, config=CONFIG) for name, wp in PLANS.items()}
+def refined(plans):
+    return {name: refine_path(wp, config=CONFIG) for name, wp in plans.items()}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(PLANS))
-def test_refinement_succeeds_with_clearance_and_limits(refined, name):
+@pytest.mark.parametrize("name", sorted(STARTS))
+def test_refinement_succeeds_with_clearance_and_limits(refined, plans, name):
     res = refined[name]
     opts = res.options
     assert res.success, res.reason
@@ -71,8 +62,8 @@ def test_refinement_succeeds_with_clearance_and_limits(refined, name):
     np.testing.assert_allclose(res.t[[0, -1]], [0.0, res.duration])
     # Rest at both ends, start and goal poses of the peg.
     np.testing.assert_allclose(res.qd[[0, -1]], 0.0, atol=1e-9)
-    np.testing.assert_allclose(res.peg_path[0], PLANS[name][0], atol=1e-9)
-    np.testing.assert_allclose(res.peg_path[-1], PLANS[name][-1], atol=1e-6)
+    np.testing.assert_allclose(res.peg_path[0], plans[name][0], atol=1e-9)
+    np.testing.assert_allclose(res.peg_path[-1], plans[name][-1], atol=1e-6)
     # Limits, derated.
     lim = 1.0 - opts.derate
     assert np.all(np.abs(res.tau) <= lim * np.asarray(opts.torque_limit) + 1e-6)
@@ -105,7 +96,7 @@ def test_refinement_succeeds_with_clearance_and_limits(refined, name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(PLANS))
+@pytest.mark.parametrize("name", sorted(STARTS))
 def test_replay_in_drake_tracks_without_contact(refined, name):
     res = refined[name]
     replay = validate_in_drake(res, config=CONFIG)
@@ -120,9 +111,9 @@ def test_replay_in_drake_tracks_without_contact(refined, name):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
-def test_refinement_converges_from_perturbed_warm_starts(seed):
+def test_refinement_converges_from_perturbed_warm_starts(plans, seed):
     rng = np.random.default_rng(seed)
-    for wp in PLANS.values():
+    for wp in plans.values():
         wp = np.array(wp)
         wp[1:-1] += rng.uniform(-0.006, 0.006, size=wp[1:-1].shape)
         res = refine_path(wp, config=CONFIG)
@@ -154,19 +145,19 @@ def _model_plan(model, x, y):
     return [(float(values[s][ix]), float(values[s][iy])) for s in path]
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(not MODEL_FILE.exists() or os.environ.get("STMPLAN_SKIP_MODEL") == "1",
-                    reason="no extracted SCARA model file")
-def test_waypoints_from_the_extracted_model():
-    from models.io import load_model
+@pytest.fixture(scope="module")
+def plans(scara_k1):
+    """Peg waypoints of the optimal plans from the paper's two starts on the K=1 model extracted in this session."""
+    model, _ = scara_k1
+    return {name: _model_plan(model, *xy) for name, (xy, _steps) in STARTS.items()}
 
-    model = load_model(MODEL_FILE)
-    for name, (x, y) in (("from_1_1", (0.28, 0.28)), ("from_8_1", (0.49, 0.28))):
-        wp = _model_plan(model, x, y)
-        assert np.allclose(wp[-1], (0.40, 0.40)), (name, wp)
-        res = refine_path(wp, config=CONFIG)
-        assert res.success, (name, wp, res.reason)
-        assert res.min_clearance > 0
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(STARTS))
+def test_plans_from_the_extracted_model_reach_the_goal_in_the_papers_steps(plans, name):
+    wp = plans[name]
+    assert np.allclose(wp[0], STARTS[name][0]) and np.allclose(wp[-1], (0.40, 0.40)), wp
+    assert len(wp) - 1 == STARTS[name][1]
 
 
 @pytest.mark.slow
@@ -177,12 +168,12 @@ def test_another_discrete_route_refines_too():
 
 
 @pytest.mark.slow
-def test_a_different_hole_is_respected():
+def test_a_different_hole_is_respected(plans):
     """Nothing is tuned to the default walls: a narrower slot (2.5 mm play) still refines with clearance."""
     from models.scara.config import WallConfig
 
     config = ScaraConfig(walls=WallConfig(slot_play=0.0025))
-    res = refine_path(PLANS["from_8_1"], config=config, options=RefineOptions(clearance_margin=0.0008))
+    res = refine_path(plans["from_8_1"], config=config, options=RefineOptions(clearance_margin=0.0008))
     assert res.success, res.reason
     assert 0 < res.min_clearance < 0.0025
     assert res.min_clearance == pytest.approx(_dense_clearance(res.q, res.qd, res.t, config), abs=2e-4)
@@ -190,16 +181,16 @@ def test_a_different_hole_is_respected():
 
 
 @pytest.mark.slow
-def test_fixed_hand_orientation_is_held():
+def test_fixed_hand_orientation_is_held(plans):
     alpha = math.radians(100.0)
-    res = refine_path(PLANS["from_8_1"], config=CONFIG, alpha=alpha)
+    res = refine_path(plans["from_8_1"], config=CONFIG, alpha=alpha)
     assert res.success, res.reason
     np.testing.assert_allclose(res.q.sum(axis=1), alpha, atol=1e-6)
 
 
 @pytest.mark.slow
-def test_torque_too_small_for_the_time_allowed_fails_with_a_reason():
-    res = refine_path(PLANS["from_8_1"], config=CONFIG,
+def test_torque_too_small_for_the_time_allowed_fails_with_a_reason(plans):
+    res = refine_path(plans["from_8_1"], config=CONFIG,
                       options=RefineOptions(duration=0.05, max_iter=100))
     assert not res.success
     assert res.status != "Solve_Succeeded"

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import session_model_cache
 
 pytestmark = pytest.mark.slow
 
@@ -15,16 +16,13 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
 def _cache(tmp_path_factory) -> Path:
-    # the same folder as tests/test_scara_plan.py: the K=1 model is extracted once per session
-    return tmp_path_factory.getbasetemp() / "stmplan-model-cache"
+    # the same folder as conftest.scara_k1 and tests/test_scara_plan.py: one K=1 extraction per session
+    return session_model_cache(tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
-def k1_path(tmp_path_factory):
-    from planner.reproduce import cached_extract
-
-    _, path, _ = cached_extract(samples=1, seed=0, cache_dir=_cache(tmp_path_factory), workers=2)
-    return path
+def k1_path(scara_k1):
+    return scara_k1[1]
 
 
 def _picture(path) -> None:

@@ -10,12 +10,10 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
-pytest.importorskip("pydrake")
-
-from models.errors import ModelError  # noqa: E402
-from models.scara.config import GridConfig, ScaraConfig  # noqa: E402
-from models.scara.extract import extract_model  # noqa: E402
-from models.scara.live_env import OffModelError, ScaraLiveEnv  # noqa: E402
+from models.errors import ModelError
+from models.scara.config import GridConfig, ScaraConfig
+from models.scara.extract import extract_model
+from models.scara.live_env import OffModelError, ScaraLiveEnv
 
 pytestmark = pytest.mark.slow
 ONE_ALPHA = ScaraConfig(grid=GridConfig(nalpha=1, alpha0_deg=90.0))

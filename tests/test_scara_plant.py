@@ -5,13 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytest.importorskip("pydrake")
-
-from models.scara import kinematics  # noqa: E402
-from models.scara.config import CONTROL_NAMES, ScaraConfig, control_deltas  # noqa: E402
-from models.scara.extract import start_state  # noqa: E402
-from models.scara.grid import discretise, goal_mask, scara_grid  # noqa: E402
-from models.scara.plant import ScaraSimulator  # noqa: E402
+from models.scara import kinematics
+from models.scara.config import CONTROL_NAMES, ScaraConfig, control_deltas
+from models.scara.extract import start_state
+from models.scara.grid import discretise, goal_mask, scara_grid
+from models.scara.plant import ScaraSimulator
 
 pytestmark = pytest.mark.slow
 CFG = ScaraConfig()

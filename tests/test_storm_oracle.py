@@ -4,16 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import stormpy
 from conftest import random_ssp
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from stormpy import environments as senv
 
 from models.export import to_stormpy
 from models.maze import grid_maze
 from planner.solvers import GraphOptions, ValueIterationOptions, solve
-
-stormpy = pytest.importorskip("stormpy")
-from stormpy import environments as senv  # noqa: E402
 
 PROPERTY = 'Rmin=? [F "goal"]'
 

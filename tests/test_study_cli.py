@@ -123,7 +123,6 @@ def test_study_scara_text_and_plot(capsys, maze_file, tmp_path):
 
 
 def test_study_scara_on_an_extracted_model_keeps_x_y_fx_fy_by_default(capsys, tmp_path):
-    pytest.importorskip("pydrake")
     from concurrent.futures import ThreadPoolExecutor
 
     from models.scara.config import GridConfig, ScaraConfig
