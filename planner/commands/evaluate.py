@@ -14,6 +14,8 @@ def register(subparsers) -> None:
     p.add_argument("--episodes", type=int, default=100, help="episodes (default 100)")
     p.add_argument("--seed", type=int, default=0, help="episode e is reset with seed S + e (default 0)")
     p.add_argument("--json", action="store_true", help="print the statistics as JSON")
+    p.add_argument("--render", metavar="OUT", help="also draw the episode of seed S and the J*/policy heat maps: "
+                   "a .html page, or an animated .gif / .png (APNG) with <stem>_values.png beside it")
     p.set_defaults(func=run)
 
 
@@ -26,8 +28,15 @@ def run(args) -> int:
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
     model = load_model(args.model)
+    shown = None
+    if args.render:  # first: a bad suffix or a model that cannot render fails before the episodes run
+        from planner.figures_gym import render_evaluation
+
+        shown = render_evaluation(model, args.render, seed=args.seed)
     result = evaluate_model(model, episodes=args.episodes, seed=args.seed)
     s = result.summary()
+    if shown is not None:
+        s["render"] = [str(p) for p in shown.paths]
     if args.json:
         print(json.dumps(s, allow_nan=False))
         return 0
@@ -38,4 +47,6 @@ def run(args) -> int:
     print(f"success_rate: {s['success_rate']:.2f}  mean_steps: {s['mean_steps']:.1f}")
     if s["unplanned"]:
         print(f"unplanned decisions (cell outside the model or hopeless, control 0 used): {s['unplanned']}")
+    if shown is not None:
+        print(f"rendered: {', '.join(s['render'])} ({shown.frames} frames of the seed-{args.seed} episode)")
     return 0
