@@ -14,6 +14,7 @@ from models.maze import grid_maze
 from models.transition import TransitionModel
 from planner.solvers import (
     GraphOptions,
+    ModifiedPolicyIterationOptions,
     PolicyIterationOptions,
     SolveResult,
     ValueIterationOptions,
@@ -22,6 +23,7 @@ from planner.solvers import (
     greedy_policy,
     hopeless_states,
     live_states,
+    modified_policy_iteration,
     policy_iteration,
     policy_path,
     reaches_terminal,
@@ -46,6 +48,9 @@ def ssp(rows: dict, cost: dict, n: int, m: int, terminal) -> TransitionModel:
 
 
 ALL_METHODS = [
+    ("modified_policy_iteration", None),
+    ("modified_policy_iteration", ModifiedPolicyIterationOptions(eval_sweeps=0, omega=1.0)),
+    ("modified_policy_iteration", ModifiedPolicyIterationOptions(sound=True)),
     ("policy_iteration", None),
     ("value_iteration", ValueIterationOptions(tol=1e-13)),
     ("value_iteration", ValueIterationOptions(sweep="gauss_seidel", tol=1e-13)),
@@ -174,7 +179,7 @@ def test_live_states_drops_risky_actions():
 # ------------------------------------------------------ methods and options
 def test_auto_method_choice(maze):
     assert solve(maze).method == "graph"
-    assert solve(grid_maze((4, 4), slip=0.2)).method == "policy_iteration"
+    assert solve(grid_maze((4, 4), slip=0.2)).method == "modified_policy_iteration"
     assert solve(maze, options=ValueIterationOptions()).method == "value_iteration"
 
 
@@ -359,3 +364,60 @@ def test_strongly_connected_components_and_policy_paths(maze):
         policy_path(maze, np.full(27, -1), 0)
     with pytest.raises(ModelError, match="deterministic"):
         policy_path(grid_maze((3, 3), slip=0.1), np.zeros(9, int), 0)
+
+
+# ------------------------------------------------ modified policy iteration (the stochastic default)
+@pytest.mark.parametrize("slip", [0.1, 0.3])
+def test_mpi_is_exact_on_slip_mazes(slip):
+    m = grid_maze((14, 13), slip=slip, seed=3)
+    r = solve(m)
+    assert r.method == "modified_policy_iteration" and r.stats.converged
+    assert r.stats.residual <= 1e-9 and bellman_residual(m, r.J) <= 1e-9
+    # The policy's exact value (direct sparse solve) is J to machine precision, and the policy is greedy for J.
+    Jmu = m.evaluate_policy(np.where(r.policy < 0, 0, r.policy))
+    np.testing.assert_allclose(Jmu, r.J, rtol=1e-12)
+    assert np.array_equal(greedy_policy(m, r.J), r.policy)
+    np.testing.assert_allclose(r.J, policy_iteration(m).J, rtol=1e-12)
+
+
+def test_mpi_csr_layout_on_uneven_rows():
+    # One action with many successors, the others with one: rows too uneven for the padded layout.
+    n = 40
+    rng = np.random.default_rng(0)
+    P = sp.lil_matrix((n * 2, n))
+    for i in range(1, n):
+        P[2 * i, i - 1] = 1.0
+        succ = rng.choice(n, size=12, replace=False)
+        for j in succ:
+            P[2 * i + 1, j] = 1.0 / 12
+    P[0, 0] = P[1, 0] = 1.0
+    cost = np.ones((n, 2))
+    cost[0] = 0.0
+    m = TransitionModel.from_arrays(P.tocsr(), cost, np.arange(n) == 0)
+    r = modified_policy_iteration(m)
+    ref = policy_iteration(m)
+    np.testing.assert_allclose(r.J, ref.J, rtol=1e-12)
+    assert np.array_equal(r.policy, ref.policy)
+
+
+def test_mpi_sound_bounds_bracket_the_exact_answer():
+    for m in (grid_maze((9, 11), slip=0.25, seed=5), trap_model()):
+        r = modified_policy_iteration(m, ModifiedPolicyIterationOptions(sound=True))
+        ref = policy_iteration(m).J
+        assert np.array_equal(np.isinf(r.lower), np.isinf(ref)) and np.array_equal(np.isinf(r.upper), np.isinf(ref))
+        fin = np.isfinite(ref)
+        assert np.all(r.lower[fin] <= ref[fin]) and np.all(ref[fin] <= r.upper[fin])
+        assert np.all(r.upper[fin] - r.lower[fin] <= 1e-9 * (1 + ref[fin]))
+    assert solve(grid_maze((4, 4), slip=0.2)).lower is None
+
+
+def test_mpi_options_validate():
+    for kw, msg in [({"eval_sweeps": -1}, "eval_sweeps"), ({"omega": 2.0}, "omega"), ({"tol": 0}, "tol"),
+                    ({"max_rounds": 0}, "max_rounds"), ({"improve_rtol": -1}, "improve_rtol"),
+                    ({"tie_rtol": -1}, "tie_rtol")]:
+        with pytest.raises(ModelError, match=msg):
+            ModifiedPolicyIterationOptions(**kw)
+    with pytest.raises(ModelError, match="takes ModifiedPolicyIterationOptions"):
+        solve(grid_maze((3, 3), slip=0.1), "modified_policy_iteration", options=PolicyIterationOptions())
+    capped = modified_policy_iteration(grid_maze((8, 8), slip=0.2), ModifiedPolicyIterationOptions(max_rounds=1))
+    assert capped.stats.iterations == 1 and not capped.stats.converged

@@ -1,11 +1,13 @@
 """The exact engine: graph DP, policy iteration, value iteration, properness.
 
 Modules: ``graph`` (networkx views, shortest paths), ``pi`` (policy iteration),
+``mpi`` (modified policy iteration on compiled sweeps, the stochastic default),
 ``vi`` (value iteration), ``api`` (``solve``), ``_core`` (array kernels,
-reachability, the tie rule); they are named apart from the functions so that
+reachability, the tie rule), ``_ssp_kernels`` (numba loops, imported on first
+use); they are named apart from the functions so that
 ``planner.solvers.policy_iteration`` is always the function.
 
-Imports only :mod:`models` (and numpy, scipy, networkx).
+Imports only :mod:`models` (and numpy, scipy, networkx; numba lazily).
 
 >>> from models.maze import paper_maze
 >>> from planner.solvers import solve
@@ -23,6 +25,7 @@ from planner.solvers.graph import (
     policy_path,
     strongly_connected_components,
 )
+from planner.solvers.mpi import ModifiedPolicyIterationOptions, modified_policy_iteration
 from planner.solvers.pi import PolicyIterationOptions, policy_iteration
 from planner.solvers.result import SolveResult, SolveStats
 from planner.solvers.vi import VI_ORDERS, VI_SWEEPS, ValueIterationOptions, value_iteration
@@ -34,6 +37,7 @@ __all__ = [
     "VI_ORDERS",
     "VI_SWEEPS",
     "GraphOptions",
+    "ModifiedPolicyIterationOptions",
     "PolicyIterationOptions",
     "SolveResult",
     "SolveStats",
@@ -44,6 +48,7 @@ __all__ = [
     "greedy_policy",
     "hopeless_states",
     "live_states",
+    "modified_policy_iteration",
     "policy_iteration",
     "policy_path",
     "reaches_terminal",

@@ -9,6 +9,7 @@ from models.transition import TransitionModel
 from planner.solvers._core import TIE_RTOL, greedy_policy_from_q, positive_P, q_from_J
 from planner.solvers._core import bellman_residual as _bellman_residual
 from planner.solvers.graph import GraphOptions, graph_shortest_paths
+from planner.solvers.mpi import ModifiedPolicyIterationOptions, modified_policy_iteration
 from planner.solvers.pi import PolicyIterationOptions, policy_iteration
 from planner.solvers.result import SolveResult
 from planner.solvers.vi import ValueIterationOptions, value_iteration
@@ -16,24 +17,28 @@ from planner.solvers.vi import ValueIterationOptions, value_iteration
 __all__ = ["solve", "METHODS", "greedy_policy", "bellman_residual"]
 
 #: Methods of :func:`solve`.
-METHODS = ("auto", "graph", "policy_iteration", "value_iteration")
+METHODS = ("auto", "graph", "modified_policy_iteration", "policy_iteration", "value_iteration")
 
-_OPTIONS = {"graph": GraphOptions, "policy_iteration": PolicyIterationOptions, "value_iteration": ValueIterationOptions}
+_OPTIONS = {"graph": GraphOptions, "modified_policy_iteration": ModifiedPolicyIterationOptions,
+            "policy_iteration": PolicyIterationOptions, "value_iteration": ValueIterationOptions}
 
 
 def solve(model: TransitionModel, method: str = "auto", *,
-          options: GraphOptions | PolicyIterationOptions | ValueIterationOptions | None = None) -> SolveResult:
+          options: GraphOptions | ModifiedPolicyIterationOptions | PolicyIterationOptions | ValueIterationOptions
+          | None = None) -> SolveResult:
     """Optimal cost-to-go ``J``, policy and ``Q`` of a stochastic shortest-path model.
 
     Parameters
     ----------
     model : TransitionModel
-    method : {"auto", "graph", "policy_iteration", "value_iteration"}
+    method : {"auto", "graph", "modified_policy_iteration", "policy_iteration", "value_iteration"}
         ``"auto"``: ``"graph"`` for deterministic models, else
-        ``"policy_iteration"`` (both exact); with ``options`` given, the
-        method those options belong to.
+        ``"modified_policy_iteration"`` (compiled sweeps, ends with the policy's
+        system solved to machine precision); with ``options`` given, the method
+        those options belong to.
     options : the method's options dataclass, optional
-        ``GraphOptions``, ``PolicyIterationOptions`` or ``ValueIterationOptions``.
+        ``GraphOptions``, ``ModifiedPolicyIterationOptions``, ``PolicyIterationOptions``
+        or ``ValueIterationOptions``.
 
     Returns
     -------
@@ -65,11 +70,13 @@ def solve(model: TransitionModel, method: str = "auto", *,
                 raise ModelError(f"options must be one of {[v.__name__ for v in _OPTIONS.values()]}, "
                                  f"got {type(options).__name__}")
         else:
-            method = "graph" if model.P.nnz == model.P.shape[0] else "policy_iteration"
+            method = "graph" if model.P.nnz == model.P.shape[0] else "modified_policy_iteration"
     if options is not None and not isinstance(options, _OPTIONS[method]):
         raise ModelError(f"method {method!r} takes {_OPTIONS[method].__name__}, got {type(options).__name__}")
     if method == "graph":
         return graph_shortest_paths(model, options)
+    if method == "modified_policy_iteration":
+        return modified_policy_iteration(model, options)
     if method == "policy_iteration":
         return policy_iteration(model, options)
     return value_iteration(model, options)

@@ -47,10 +47,14 @@ class SolveResult:
     Q : float array, shape (n_states, n_actions)
         ``Q[i, u] = cost[i, u] + sum_j p_ij(u) J[j]``.
     method : str
-        The method that produced it (``"graph"``, ``"policy_iteration"``, ``"value_iteration"``).
+        The method that produced it (``"graph"``, ``"policy_iteration"``, ``"value_iteration"``,
+        ``"modified_policy_iteration"``).
     stats : SolveStats
     hopeless : bool array, shape (n_states,)
         States from which no policy reaches the terminal set.
+    lower, upper : float arrays, shape (n_states,), optional
+        Certified bounds ``lower <= J* <= upper`` (``sound=True`` of
+        ``modified_policy_iteration``); ``None`` otherwise.
     """
 
     J: np.ndarray
@@ -59,3 +63,5 @@ class SolveResult:
     method: str
     stats: SolveStats
     hopeless: np.ndarray
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None

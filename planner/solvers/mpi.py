@@ -1,0 +1,286 @@
+r"""Modified policy iteration on renumbered, compiled Gauss-Seidel sweeps: the engine's stochastic default.
+
+Steps (all on whole arrays, the loops in :mod:`planner.solvers._ssp_kernels`):
+
+1. **Properness by graph search** (Storm's ``Prob1E``): the live states (the
+   terminal set is reached almost surely under some policy) and their allowed
+   actions (every successor live). Other states get ``J = inf`` exactly.
+2. **Renumbering**: the live non-terminal states in breadth-first order from
+   the terminal set over allowed actions (hop distance), their rows copied once
+   into that order (ELL layout when the rows have similar lengths), self loops
+   solved for, so that every sweep reads memory sequentially and mostly reads
+   values already updated in the same sweep.
+3. **Start**: ``J = c_min * hops`` (a lower bound of ``J*``) and a proper policy
+   (per state the action most likely to move one hop closer, per unit cost).
+4. **Rounds**: one Gauss-Seidel Bellman sweep (the improvement: a state switches
+   action only on a strict improvement), then ``eval_sweeps`` SOR sweeps of the
+   current policy's linear system (a quarter of the work of a Bellman sweep
+   with four actions).
+5. **Exact end**: when a Bellman sweep switches no action, the policy's system
+   is swept to machine precision (the change of a sweep within a few ulps of
+   ``J``), then one more Bellman pass must confirm it (no switch, residual
+   below ``tol``); the policy is checked proper by graph search. Otherwise the
+   rounds go on.
+
+Should the policy end up improper (possible only with zero-cost cycles), the
+exact :func:`~planner.solvers.policy_iteration` answers instead.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from models.errors import ModelError
+from models.transition import TransitionModel
+from planner.solvers._core import TIE_RTOL, _column_min, greedy_policy_from_q, positive_P, q_from_J
+from planner.solvers.result import SolveResult, SolveStats
+
+__all__ = ["ModifiedPolicyIterationOptions", "modified_policy_iteration"]
+
+_EPS = np.finfo(float).eps
+
+
+@dataclass(frozen=True)
+class ModifiedPolicyIterationOptions:
+    """Options of the ``modified_policy_iteration`` method.
+
+    Attributes
+    ----------
+    eval_sweeps : int
+        Policy-evaluation sweeps between two Bellman sweeps (default 8).
+    omega : float in (0, 2)
+        Over-relaxation of the evaluation sweeps (default 1.2; 1 is Gauss-Seidel).
+        A round whose evaluation grows the change falls back to 1.
+    tol : float
+        Largest accepted Bellman residual ``max |TJ - J|`` at the end (default 1e-9;
+        the machine-precision end usually gives about ``1e-13 * max J``).
+    max_rounds : int
+        Cap on Bellman sweeps (default 100000); hitting it gives ``converged=False``.
+    improve_rtol : float
+        A state switches action only if its best ``Q`` beats the current one by
+        more than ``improve_rtol * (1 + |Q|)`` (default 1e-11).
+    tie_rtol : float
+        Tie rule of the returned policy (see :func:`planner.solvers.greedy_policy`).
+    sound : bool
+        Also return certified bounds ``lower <= J* <= upper`` (``SolveResult.lower``,
+        ``.upper``): ``lower = (1 - a) J`` with ``T lower >= lower`` checked, and
+        ``upper = (1 + b) J`` with ``T_mu upper <= upper`` checked for the proper
+        returned policy ``mu``; ``a`` and ``b`` from the measured residuals.
+    """
+
+    eval_sweeps: int = 8
+    omega: float = 1.2
+    tol: float = 1e-9
+    max_rounds: int = 100_000
+    improve_rtol: float = 1e-11
+    tie_rtol: float = TIE_RTOL
+    sound: bool = False
+
+    def __post_init__(self) -> None:
+        if int(self.eval_sweeps) < 0:
+            raise ModelError(f"eval_sweeps must be >= 0, got {self.eval_sweeps!r}")
+        if not (0.0 < self.omega < 2.0):
+            raise ModelError(f"omega must lie in (0, 2), got {self.omega!r}")
+        if not (self.tol > 0):
+            raise ModelError(f"tol must be > 0, got {self.tol!r}")
+        if int(self.max_rounds) < 1:
+            raise ModelError(f"max_rounds must be >= 1, got {self.max_rounds!r}")
+        if not (self.improve_rtol >= 0):
+            raise ModelError(f"improve_rtol must be >= 0, got {self.improve_rtol!r}")
+        if not (self.tie_rtol >= 0):
+            raise ModelError(f"tie_rtol must be >= 0, got {self.tie_rtol!r}")
+
+
+class _Rows:
+    """The work rows in one layout, with the sweep kernels bound to it."""
+
+    def __init__(self, K, P, cost, m, allowed, new_id, work):
+        width, total = K.row_width(P.indptr, P.indices, m, allowed, new_id, work)
+        # ELL (fixed trip counts: no mispredicted loop exits) unless padding would cost much memory.
+        self.width = int(width) if work.size and width > 0 and width * work.size * m <= 1.5 * total + work.size * m else 0
+        self.K, self.m = K, m
+        self.wptr, self.widx, self.wdat, self.wcost, self.wexit = K.work_rows(
+            P.indptr, P.indices, P.data, cost, m, allowed, new_id, work, self.width)
+
+    def bellman(self, J, mu, improve_rtol, prows):
+        """One Bellman sweep; returns (change, switches, policy rows) -- ELL rows are updated in place."""
+        if self.width:
+            _, pidx, pdat, g = prows
+            change, switches = self.K.bellman_sweep_ell(self.widx, self.wdat, self.wcost, self.m, self.width, J, mu,
+                                                        improve_rtol, pidx, pdat, g)
+            return change, switches, prows
+        change, switches = self.K.bellman_sweep_csr(self.wptr, self.widx, self.wdat, self.wcost, self.m, J, mu,
+                                                    improve_rtol)
+        return change, switches, (self.policy(mu) if switches else prows)
+
+    def policy(self, mu):
+        return self.K.policy_rows(self.wptr, self.widx, self.wdat, self.wcost, self.m, mu)
+
+    def evaluate(self, rows, J, n_sweeps, tol, omega):
+        pptr, pidx, pdat, g = rows
+        if self.width:
+            return self.K.policy_sweeps_ell(pidx, pdat, g, self.width, J, n_sweeps, tol, omega)
+        return self.K.policy_sweeps_csr(pptr, pidx, pdat, g, J, n_sweeps, tol, omega)
+
+    def check(self, J, mu):
+        return self.K.bellman_check(self.wptr, self.widx, self.wdat, self.wcost, self.m, J, mu)
+
+
+def _mpi_loop(rows: _Rows, J: np.ndarray, mu: np.ndarray, opts: ModifiedPolicyIterationOptions):
+    """Rounds until a confirmed fixed point; returns (rounds, eval sweeps, converged)."""
+    rounds = sweeps = 0
+    omega = float(opts.omega)
+    prows = rows.policy(mu)
+    while rounds < int(opts.max_rounds):
+        change, switches, prows = rows.bellman(J, mu, float(opts.improve_rtol), prows)
+        rounds += 1
+        if switches or change > 1e3 * float(opts.tol):
+            if opts.eval_sweeps:
+                done, last = rows.evaluate(prows, J, int(opts.eval_sweeps), 0.0, omega)
+                sweeps += done
+                if omega != 1.0 and not last <= change:  # over-relaxation diverging on this model
+                    omega = 1.0
+            continue
+        # No switch and a small change: the policy's system to machine precision, then confirm.
+        scale = 1.0 + float(np.max(J, initial=0.0))
+        tol_eval = 8.0 * _EPS * scale
+        stall = 0
+        best = np.inf
+        while True:
+            done, last = rows.evaluate(prows, J, 50, tol_eval, omega)
+            sweeps += done
+            if last <= tol_eval:
+                break
+            if last < 0.5 * best:
+                best, stall = last, 0
+            else:
+                stall += 1
+                omega = 1.0
+                if stall >= 4:  # rounding noise: as exact as doubles get
+                    break
+        res, res_mu = rows.check(J, mu)
+        if res <= float(opts.tol) and res <= max(4.0 * res_mu, 64.0 * _EPS * scale):
+            return rounds, sweeps, True
+    return rounds, sweeps, False
+
+
+def modified_policy_iteration(model: TransitionModel,
+                              options: ModifiedPolicyIterationOptions | None = None) -> SolveResult:
+    """Optimal cost-to-go and policy of a stochastic shortest-path model by modified policy iteration.
+
+    Parameters
+    ----------
+    model : TransitionModel
+    options : ModifiedPolicyIterationOptions, optional
+
+    Returns
+    -------
+    SolveResult
+        ``J = inf`` and policy -1 at hopeless states; ``stats.iterations`` counts
+        Bellman sweeps, ``stats.backups`` all single-state backups (Bellman and
+        evaluation); with ``sound=True`` also ``lower`` and ``upper``.
+
+    Examples
+    --------
+    >>> from models.maze import grid_maze
+    >>> r = modified_policy_iteration(grid_maze((5, 5), slip=0.1))
+    >>> bool(r.stats.converged), r.stats.residual < 1e-9
+    (True, True)
+    """
+    opts = ModifiedPolicyIterationOptions() if options is None else options
+    if not isinstance(opts, ModifiedPolicyIterationOptions):
+        raise ModelError(f"options of method 'modified_policy_iteration' must be ModifiedPolicyIterationOptions, "
+                         f"got {type(opts).__name__}")
+    t0 = time.perf_counter()
+    n, m = model.n_states, model.n_actions
+    P = positive_P(model)
+    if max(P.nnz, n * m) >= 2**31 - 1:  # int32 kernels; such models do not fit this engine's memory anyway
+        from planner.solvers.pi import policy_iteration
+
+        return policy_iteration(model)
+    from planner.solvers import _ssp_kernels as K  # numba: loaded (and compiled or read from cache) on first use
+
+    cost2 = np.asarray(model.cost)
+    cost = cost2.reshape(-1)
+    T = np.ascontiguousarray(model.terminal, dtype=bool)
+    rrow = np.empty(P.nnz, dtype=np.int32)
+    rptr = K.reverse_entries(P.indptr, P.indices, n, m, rrow)
+    live, allowed, order, level = K.prob1e(P.indptr, P.indices, rptr, rrow, m, T)
+    del rrow, rptr
+    mu_all = K.descending_policy(P.indptr, P.indices, P.data, cost, m, allowed, live, T, level)
+    work = order[~T[order]]
+    new_id = np.full(n, -1, dtype=np.int64)
+    new_id[work] = np.arange(work.size)
+    rows = _Rows(K, P, cost, m, allowed, new_id, work)
+    del new_id
+    pos = rows.wcost[np.isfinite(rows.wcost)]
+    pos = pos[pos > 0]
+    c_min = float(pos.min()) if pos.size else 0.0
+    Jw = c_min * level[work].astype(float)  # each hop costs at least c_min: a lower bound of J*
+    muw = mu_all[work]
+    rounds, sweeps, converged = _mpi_loop(rows, Jw, muw, opts)
+    proper = bool(K.policy_is_proper(*rows.policy(muw), rows.wexit, m, muw)) if work.size else True
+    if not proper:  # zero-cost cycles fooled the rounds: the exact method answers
+        from planner.solvers.pi import policy_iteration
+
+        return policy_iteration(model)
+    lower = upper = None
+    if opts.sound:
+        lower_w, upper_w = _certified_bounds(K, rows, Jw, muw)
+        lower = np.full(n, np.inf)
+        upper = np.full(n, np.inf)
+        lower[T] = upper[T] = 0.0
+        lower[work], upper[work] = lower_w, upper_w
+    J = np.full(n, np.inf)
+    J[T] = 0.0
+    J[work] = Jw
+    del rows
+    Q = q_from_J(P, cost2, T, J)
+    fin = np.isfinite(J) & ~T
+    residual = float(np.max(np.abs(_column_min(Q)[fin] - J[fin]), initial=0.0))
+    policy = greedy_policy_from_q(P, cost2, T, J, Q, tie_rtol=opts.tie_rtol)
+    seconds = time.perf_counter() - t0
+    stats = SolveStats(iterations=rounds, backups=int(work.size) * (rounds + sweeps), seconds=seconds,
+                       residual=residual, converged=bool(converged and residual <= opts.tol))
+    return SolveResult(J=J, policy=policy, Q=Q, method="modified_policy_iteration", stats=stats, hopeless=~live,
+                       lower=lower, upper=upper)
+
+
+def _certified_bounds(K, rows: _Rows, J: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    r"""``lower = (1 - a) J`` with ``T lower >= lower`` and ``upper = (1 + b) J`` with ``T_mu upper <= upper``.
+
+    ``T L >= L`` gives ``L <= J^nu`` for every proper ``nu`` (apply ``T_nu``
+    repeatedly), hence ``L <= J*``; ``T_mu U <= U`` with ``mu`` proper gives
+    ``J* <= J^mu <= U``. For ``L = (1 - a) J``: ``Q_u(L) = a c_u + (1 - a) Q_u(J)``,
+    which is ``>= L`` once ``a c_u >= (1 - a) (J - Q_u(J))``; similarly for
+    ``U``. ``a`` and ``b`` start from the residuals and grow tenfold until the
+    check passes (it is computed in doubles, like Storm's sound methods); if it
+    never does (zero-cost actions with ``Q_u(J) < J`` by rounding), that bound
+    falls back to ``0`` (lower) or ``inf`` (upper).
+    """
+    res, res_mu = rows.check(J, mu)
+    finite = rows.wcost[np.isfinite(rows.wcost)]
+    c_pos = finite[finite > 0]
+    c_min = float(c_pos.min()) if c_pos.size else 0.0
+    base = max(res, res_mu, 16.0 * _EPS * (1.0 + float(np.max(J, initial=0.0))))
+    a = b = 2.0 * base / c_min if c_min > 0 else 1e-12
+    lower = upper = None
+    for _ in range(12):
+        L = (1.0 - min(a, 1.0)) * J if lower is None else lower
+        U = (1.0 + b) * J if upper is None else upper
+        low, up = K.bound_checks(rows.wptr, rows.widx, rows.wdat, rows.wcost, rows.m, L, U, mu)
+        if lower is None and low >= 0.0:
+            lower = L
+        if upper is None and up <= 0.0:
+            upper = U
+        if lower is not None and upper is not None:
+            break
+        a, b = 10.0 * a, 10.0 * b
+    if lower is None:
+        lower = np.zeros_like(J)
+    if upper is None:
+        upper = np.full_like(J, np.inf)
+    return lower, upper
