@@ -180,7 +180,7 @@ def render_evaluation(model, out, *, seed: int = 0, method: str = "auto", fps: f
         page = (
             "<!DOCTYPE html>\n<html><head><meta charset=\"utf-8\"><title>" + html.escape(title) + "</title></head>\n"
             "<body style=\"font-family:sans-serif\">\n<h3>" + html.escape(title) + "</h3>\n"
-            f"<p>return {episode.ret:g}; every {episode.stride}. frame of the environment's own rgb_array render, "
+            f"<p>return {episode.ret:g}; one frame in {episode.stride} of the environment's own rgb_array render, "
             f"{fps:g} frames per second; {episode.unplanned} decisions in cells without a planned control.</p>\n"
             "<img id=\"episode\" alt=\"episode\" src=\"data:image/gif;base64," + base64.b64encode(gif).decode("ascii")
             + "\">\n<h3>Optimal cost-to-go and control over the grid</h3>\n"

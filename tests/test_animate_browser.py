@@ -56,6 +56,11 @@ def _peg_mask(img: np.ndarray) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
+def chromium() -> str:
+    return _chromium()
+
+
+@pytest.fixture(scope="module")
 def k1_model(tmp_path_factory):
     from planner.reproduce import cached_extract
 
@@ -64,11 +69,10 @@ def k1_model(tmp_path_factory):
     return path
 
 
-def test_page_plays_in_chromium(k1_model, tmp_path, capsys):
+def test_page_plays_in_chromium(chromium, k1_model, tmp_path, capsys):
     from models.scara.animate import ARM_RGB
     from planner.cli import main
 
-    chromium = _chromium()
     page = tmp_path / "fig8.html"
     assert main(["animate", str(k1_model), "--start", "x=0.49,y=0.28", "--refine", "--execute", "-o", str(page)]) == 0
     out = capsys.readouterr().out
