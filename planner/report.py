@@ -43,7 +43,7 @@ PAPER = {
 VERDICTS = ("equal", "within", "differs")
 
 _STARTS = {"fig7": ("Fig. 7", "(0.28, 0.28)"), "fig8": ("Fig. 8", "(0.49, 0.28)")}
-_VI_ORDERS = (("jacobi", "Jacobi sweeps (Eq. 2)"), ("gauss_seidel", "Gauss-Seidel sweeps"),
+_VI_ORDERS = (("jacobi", "Jacobi sweeps, Eq. 2"), ("gauss_seidel", "Gauss-Seidel sweeps"),
               ("gauss_seidel_random", "Gauss-Seidel, random order"))
 
 
@@ -362,8 +362,9 @@ def _figures_section(res: dict) -> str:
     labels = {"fig6": "Fig. 6", "fig7": "Fig. 7", "fig8": "Fig. 8"}
     figs.update({labels.get(k, k): v for k, v in res["figures"].items() if not str(v).endswith(".html")})
     lines = [f"- {label}: ![{label}]({Path(p).name})" for label, p in figs.items()]
-    pages = {labels.get(k.removesuffix("_html"), k): v for k, v in res.get("pages", {}).items()}
-    lines += [f"- {label}, 3-D in the browser (Meshcat): [{Path(p).name}]({Path(p).name})" for label, p in pages.items()]
+    pages = {labels.get(k, k): v["path"] if isinstance(v, dict) else v for k, v in res.get("pages", {}).items()}
+    lines += [f"- {label}, animated in the browser (Meshcat, self-contained page): [{Path(p).name}]({Path(p).name})"
+              for label, p in pages.items()]
     return "\n".join(lines)
 
 

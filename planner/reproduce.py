@@ -13,8 +13,10 @@ Stages (each prints one progress line and is timed):
 8. the SCARA learning study, 9-D against 4-D (paper IV.C);
 9. the statistical reduction on a model sampled with K = 8 (skipped by ``quick``);
 
-then every figure (PNG), ``results.json`` and ``report.md`` with the paper's numbers beside ours.
-Every number in the report is measured in the run that writes it.
+then every figure (PNG), the Meshcat pages ``fig7.html`` and ``fig8.html``, ``results.json`` and
+``report.md`` (:mod:`planner.report`: the paper's numbers beside ours, each row with a verdict computed
+from ``results.json``). Every number in the report is measured in the run that writes it. The model
+cache is :mod:`planner.cache`.
 """
 
 from __future__ import annotations
@@ -186,7 +188,7 @@ def _plan_json(plan) -> dict:
 def run_reproduce(options: ReproduceOptions | None = None) -> dict[str, Any]:
     """Run the whole reproduction; returns the results dict also written to ``results.json``."""
     from models.scara.config import ScaraConfig
-    from planner.api import Planner, PlannerOptions
+    from planner.api import Planner
     from planner.solvers import solve
 
     o = options or ReproduceOptions()
@@ -220,44 +222,18 @@ def run_reproduce(options: ReproduceOptions | None = None) -> dict[str, Any]:
     st.done(f"method {fresh.method}, {fresh.stats.seconds * 1e3:.1f} ms")
 
     st.start("reduce", "reduce: search every coordinate subset, verify the lifted policy (paper IV.B)")
-    rplanner = Planner(model, PlannerOptions(reduce=True))
-    rep = rplanner.reduction
-    res["reduction"] = {**rep.as_dict(candidates=False), "paper_candidate": _paper_candidate(rep, model),
-                        "planner_seconds": rplanner.solve_seconds,
-                        "reduced_solve_seconds": rplanner.result.stats.seconds,
-                        "J_equal": bool(np.array_equal(rplanner.J, planner.J))}
-    (out / "reduction_k1.txt").write_text(rep.table() + "\n")
-    st.done(f"kept {list(rep.kept)}, dropped {list(rep.dropped)}, {rep.n_states_full} -> {rep.n_states_reduced} "
-            f"states, verified={rep.verified}")
+    rplanner, res["reduction"] = _reduce_stage(model, planner, out)
+    red = res["reduction"]
+    st.done(f"kept {red['kept']}, dropped {red['dropped']}, {red['n_states_full']} -> {red['n_states_reduced']} "
+            f"states, verified={red['verified']}")
 
     st.start("plan", "plan from (0.28, 0.28) and (0.49, 0.28)")
-    res["plans"] = {}
-    for name, start in STARTS.items():
-        p_full, p_red = planner.plan(start), rplanner.plan(start)
-        t = time.perf_counter()
-        for _ in range(100):
-            planner.plan(start)
-        per_call = (time.perf_counter() - t) / 100
-        res["plans"][name] = {"start": start, **_plan_json(p_full), "reduced_same_path": p_full.states == p_red.states,
-                              "reduced_steps": p_red.steps, "plan_call_seconds": per_call}
+    res["plans"] = _plan_stage(planner, rplanner)
     st.done(", ".join(f"{k}: {v['steps']} steps" for k, v in res["plans"].items()))
 
-    st.start("drake", "execute both plans closed loop in Drake" + (" and refine them with CasADi" if o.refine else ""))
-    figs = scara_figures(planner, out, refine=o.refine, log=log)
-    res["figures"] = {k: str(v) for k, v in figs["paths"].items()}
-    res["execution"] = {}
-    for name in STARTS:
-        ex = figs[name]["execution"]
-        d = {"reached": ex.reached, "steps": ex.steps, "reason": ex.reason, "controls": list(ex.controls),
-             "penalties": ex.penalties, "all_settled": all(ex.settled), "sim_time": ex.sim_time,
-             "seconds": ex.seconds, "peg_xy": np.round(ex.peg_xy, 5).tolist(),
-             "same_cells_as_plan": [list(c) for c in ex.cells] == [list(c) for c in figs[name]["plan"].cell_indices]}
-        ref, rp = figs[name]["refined"], figs[name]["replay"]
-        if ref is not None:
-            from planner.plan_refine import refined_json
-
-            d["refined"] = refined_json(ref, rp)
-        res["execution"][name] = d
+    st.start("drake", "execute both plans closed loop in Drake" + (" and refine them with CasADi" if o.refine else "")
+             + "; Meshcat pages fig7.html and fig8.html")
+    res.update(_drake_stage(o, planner, out))
     st.done(", ".join(f"{k}: {'goal' if v['reached'] else v['reason']} in {v['steps']} steps"
                       for k, v in res["execution"].items()))
 
@@ -283,6 +259,56 @@ def run_reproduce(options: ReproduceOptions | None = None) -> dict[str, Any]:
     (out / "report.md").write_text(render_report(data))  # derived from exactly what results.json holds
     log(f"done in {res['total_seconds']:.1f} s: {out / 'report.md'}")
     return res
+
+
+def _reduce_stage(model, planner, out: Path):
+    """The reduced planner (smallest verified reduction) and its JSON row; writes ``reduction_k1.txt``."""
+    from planner.api import Planner, PlannerOptions
+
+    rplanner = Planner(model, PlannerOptions(reduce=True))
+    rep = rplanner.reduction
+    d = {**rep.as_dict(candidates=False), "paper_candidate": _paper_candidate(rep, model),
+         "planner_seconds": rplanner.solve_seconds, "reduced_solve_seconds": rplanner.result.stats.seconds,
+         "J_equal": bool(np.array_equal(rplanner.J, planner.J))}
+    (out / "reduction_k1.txt").write_text(rep.table() + "\n")
+    return rplanner, d
+
+
+def _plan_stage(planner, rplanner) -> dict[str, Any]:
+    """Both starts' plans on the full and the reduced model, and the time of one ``plan`` call."""
+    plans = {}
+    for name, start in STARTS.items():
+        p_full, p_red = planner.plan(start), rplanner.plan(start)
+        t = time.perf_counter()
+        for _ in range(100):
+            planner.plan(start)
+        per_call = (time.perf_counter() - t) / 100
+        plans[name] = {"start": start, **_plan_json(p_full), "reduced_same_path": p_full.states == p_red.states,
+                       "reduced_steps": p_red.steps, "plan_call_seconds": per_call}
+    return plans
+
+
+def _drake_stage(o: ReproduceOptions, planner, out: Path) -> dict[str, Any]:
+    """Figs. 6-8 (PNG), both plans executed closed loop (and refined), and the Meshcat pages fig7/fig8.html."""
+    from planner.animation import page_json, write_scara_animations
+
+    figs = scara_figures(planner, out, refine=o.refine, log=o.log)
+    execution = {}
+    for name in STARTS:
+        ex = figs[name]["execution"]
+        d = {"reached": ex.reached, "steps": ex.steps, "reason": ex.reason, "controls": list(ex.controls),
+             "penalties": ex.penalties, "all_settled": all(ex.settled), "sim_time": ex.sim_time,
+             "seconds": ex.seconds, "peg_xy": np.round(ex.peg_xy, 5).tolist(),
+             "same_cells_as_plan": [list(c) for c in ex.cells] == [list(c) for c in figs[name]["plan"].cell_indices]}
+        ref, rp = figs[name]["refined"], figs[name]["replay"]
+        if ref is not None:
+            from planner.plan_refine import refined_json
+
+            d["refined"] = refined_json(ref, rp)
+        execution[name] = d
+    pages = write_scara_animations(planner, out, refine=o.refine, execute=True, starts=STARTS, log=o.log)
+    return {"figures": {k: str(v) for k, v in figs["paths"].items()}, "execution": execution,
+            "pages": {k: page_json(v) for k, v in pages.items()}}
 
 
 def _maze_stage(o: ReproduceOptions, out: Path) -> dict[str, Any]:

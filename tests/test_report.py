@@ -163,6 +163,16 @@ def test_report_from_results_json_and_numpy_values(tmp_path):
     assert render_report(raw).count("| **differs** |") == 0
 
 
+def test_meshcat_pages_are_linked_beside_the_figures():
+    res = agreeing_results()
+    res["pages"] = {"fig7": {"path": "out/fig7.html", "size_bytes": 2_000_000},
+                    "fig8": {"path": "out/fig8.html", "size_bytes": 2_000_000}}
+    figures = render_report(res).split("## Figures")[1].split("\n## ")[0]
+    assert "- Fig. 7: ![Fig. 7](fig7.png)" in figures and "[fig7.html](fig7.html)" in figures
+    assert "[fig8.html](fig8.html)" in figures
+    assert "html" not in render_report(agreeing_results()).split("## Figures")[1]
+
+
 def test_a_verdict_outside_the_three_is_refused():
     with pytest.raises(ValueError, match="verdict must be one of"):
         ClaimRow("Eq. 4", "x", "1", "1", "same")

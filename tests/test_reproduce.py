@@ -67,6 +67,18 @@ def test_reproduce_quick(k1_path, tmp_path_factory, capsys):
                  "fig8_motion_049_028.png", "scara_qlearning_9d_vs_4d.png"):
         assert name in report
         _picture(out / name)
+    # the Meshcat pages of Figs. 7 and 8 beside the PNGs, linked from the report
+    for name in ("fig7.html", "fig8.html"):
+        assert (out / name).stat().st_size > 100_000 and f"]({name})" in report
+    # the report is derived from results.json: rendered again from the file, it is the same text
+    from planner.report import claim_rows, differing, render_report
+
+    assert render_report(res) == report
+    rows = claim_rows(res)
+    section = report.split("## Where this run differs from the paper")[1].split("\n## ")[0]
+    listed = [line for line in section.splitlines() if line.startswith("- **")]
+    assert [line.split("**")[1] for line in listed] == [r.where for r in differing(rows)]
+    assert report.count("| **differs** |") == len(differing(rows))
     # the numbers in the report are those of the run
     r = res["maze"]["study"]["ratio"]
     assert f"mean {float(r['mean']):.3g}" in report
