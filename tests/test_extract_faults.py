@@ -280,3 +280,33 @@ def test_a_dask_worker_killed_mid_run_still_gives_the_identical_model(tmp_path):
         assert killed
         _wait_for(lambda: not _alive(victim), 10, "the killed Dask worker to be gone")
     _same(reference, model)
+
+
+def test_the_schedulers_tasks_go_when_the_client_is_killed(tmp_path):
+    reference = _reference(size=6)
+    out = tmp_path / "m.npz"
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None,
+                                  protocol="tcp://", scheduler_port=0) as cl:
+        scheduler = cl.scheduler
+        args = ["toy_system:Walker", "-o", str(out), "--size", "6", "--samples", "2", "--seed", "3", "--scheduler",
+                cl.scheduler_address, "--chunk-size", "2", "--delay", "0.02", "--no-progress"]
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO / "tests"), str(REPO)])}
+
+        def cli(*extra):
+            return subprocess.Popen([sys.executable, "-m", "planner.cli", "extract", *args, *extra], cwd=tmp_path,
+                                    env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+        client = cli()
+        try:
+            _wait_for(lambda: len(list((tmp_path / "m.npz.shards").glob("shard-*.json"))) >= 3, 60, "three shards")
+            assert len(scheduler.tasks) > 0
+            os.kill(client.pid, signal.SIGKILL)
+            client.wait(timeout=10)
+        finally:
+            if client.poll() is None:
+                client.kill()
+        _wait_for(lambda: len(scheduler.tasks) == 0, 10, "the scheduler to drop the dead client's tasks")
+        resumed = cli("--resume")
+        _, err = resumed.communicate(timeout=120)
+        assert resumed.returncode == 0, err
+    _same(reference, load_model(out))
