@@ -1,7 +1,7 @@
 """Planning on the extracted SCARA model (K = 1) and closed-loop execution in Drake.
 
 The model is extracted once per test session (about 20-40 s on 2 cores) into a cache under the
-session's temporary folder; ``tests/test_reproduce.py`` reuses the same cache.
+session's temporary folder (``conftest.scara_k1``); ``tests/test_reproduce.py`` reuses the same cache.
 """
 
 from __future__ import annotations
@@ -14,17 +14,10 @@ import pytest
 pytestmark = pytest.mark.slow
 
 
-def session_cache(tmp_path_factory):
-    """The per-session model cache shared by the SCARA test files."""
-    return tmp_path_factory.getbasetemp() / "stmplan-model-cache"
-
-
 @pytest.fixture(scope="module")
-def k1(tmp_path_factory):
-    from planner.reproduce import cached_extract
-
-    model, path, _ = cached_extract(samples=1, seed=0, cache_dir=session_cache(tmp_path_factory), workers=2)
-    return model, path
+def k1(scara_k1):
+    """The K=1 model extracted once per session (conftest.scara_k1) and its file."""
+    return scara_k1
 
 
 @pytest.fixture(scope="module")
