@@ -4,11 +4,13 @@
   :func:`verify_policy` - the paper's optimality check by policy evaluation on the full model;
 * :func:`check_invariance` - exact lumpability of the coordinate projection, exact or statistical;
 * :func:`reduce_model` - the reduced :class:`~models.transition.TransitionModel`;
-* :func:`search` - every subset of coordinates, the smallest verified reduction.
+* :func:`search` - every subset of coordinates, the smallest verified reduction;
+* :func:`loss_test` - on a sampled model, is the lifted reduction's loss more than sampling noise explains?
 
 Imports only :mod:`models` and :mod:`planner.solvers`.
 """
 
+from reduction.bootstrap import LossTest, LossTestOptions, loss_test, null_model
 from reduction.errors import ReductionError
 from reduction.invariance import InvarianceResult, check_invariance
 from reduction.partition import Partition, partition
@@ -19,6 +21,8 @@ from reduction.search import Candidate, SearchReport, search
 __all__ = [
     "Candidate",
     "InvarianceResult",
+    "LossTest",
+    "LossTestOptions",
     "Partition",
     "ProjectedValues",
     "Reduction",
@@ -28,6 +32,8 @@ __all__ = [
     "check_invariance",
     "lift_policy",
     "lift_values",
+    "loss_test",
+    "null_model",
     "partition",
     "project_values",
     "reduce_model",

@@ -55,7 +55,7 @@ import scipy.sparse as sp
 
 from models.transition import TransitionModel
 from reduction.errors import ReductionError
-from reduction.partition import block_ids, resolve_coordinates
+from reduction.partition import aggregate_columns, block_ids, resolve_coordinates
 
 __all__ = ["InvarianceResult", "check_invariance", "MODES"]
 
@@ -201,12 +201,6 @@ class _Checker:
             w *= self._wcol[:, a]
         return w
 
-    def _aggregate(self, M: sp.csr_matrix, block: np.ndarray, nb: int) -> sp.csr_matrix:
-        """``M @ B`` for the state-by-block indicator ``B``."""
-        out = sp.csr_matrix((M.data.copy(), block[M.indices], M.indptr.copy()), shape=(M.shape[0], nb))
-        out.sum_duplicates()
-        return out
-
     def _row_diff(self, i: int, j: int, u: int, block: np.ndarray) -> float:
         P, m = self.P, self.m
         def row(s):
@@ -233,7 +227,7 @@ class _Checker:
         if not self.fixed_width and self.dense:
             return self._positional_diff(block, nb, ref)
         if not self.fixed_width:
-            return _row_differences(self._aggregate(P, block, nb), ref)
+            return _row_differences(aggregate_columns(P, block, nb), ref)
         cnt = P.indptr[1:2] - P.indptr[:1]
         # Every row has c entries: compare the rows' sorted (block, probability) lists. Equal lists give
         # bitwise-equal aggregates (same sums in the same order); other rows get the exact comparison.
@@ -250,8 +244,8 @@ class _Checker:
         out = np.zeros(P.shape[0])
         bad = np.flatnonzero(~eq)
         if bad.size:
-            A = self._aggregate(P[bad], block, nb)
-            B = self._aggregate(P[ref[bad]], block, nb)
+            A = aggregate_columns(P[bad], block, nb)
+            B = aggregate_columns(P[ref[bad]], block, nb)
             out[bad] = np.asarray(abs(A - B).max(axis=1).todense()).ravel()
         return out
 
@@ -279,8 +273,8 @@ class _Checker:
         out = np.zeros(P.shape[0])
         bad = np.flatnonzero(odd)
         if bad.size:
-            A = self._aggregate(P[bad], block, nb)
-            B = self._aggregate(P[ref[bad]], block, nb)
+            A = aggregate_columns(P[bad], block, nb)
+            B = aggregate_columns(P[ref[bad]], block, nb)
             out[bad] = np.asarray(abs(A - B).max(axis=1).todense()).ravel()
         return out
 
@@ -329,7 +323,10 @@ class _Checker:
                     p_value=None, threshold=atol, n_tests=pairs)
 
     # ------------------------------------------------------ statistical mode
-    def statistical(self, block, nb, *, alpha: float, atol: float, rng: np.random.Generator) -> dict:
+    def statistical(self, block, nb, *, alpha: float, atol: float, rng: np.random.Generator,
+                    check_cost: bool = True) -> dict:
+        """Terminal flags, costs (unless ``check_cost`` is false: the search's loss test judges them) and the
+        homogeneity tests of the module docstring."""
         if self.counts is None:
             raise ReductionError("statistical mode needs a model with sample counts (model.counts is None)")
         n, m = self.n, self.m
@@ -338,7 +335,7 @@ class _Checker:
         if tb.size:
             i = int(tb[0])
             return _fail("terminal", i, int(r[i]), -1, 1.0, alpha, 0)
-        CB = self._aggregate(self.counts, block, nb)
+        CB = aggregate_columns(self.counts, block, nb)
         ntot = np.asarray(CB.sum(axis=1)).ravel()
         state = np.repeat(np.arange(n), m)
         active = (ntot > 0) & ~np.repeat(self.terminal, m)
@@ -350,7 +347,7 @@ class _Checker:
         cost = self.cost.ravel()
         dc = np.zeros(n * m)
         dc[act_rows] = np.abs(cost[act_rows] - cost[ref[key[act_rows]]])
-        if dc.size and dc.max() > atol:
+        if check_cost and dc.size and dc.max() > atol:
             k = int(np.argmax(dc))
             return _fail("cost", int(state[k]), int(state[ref[key[k]]]), k % m, float(dc[k]), alpha, 0)
 

@@ -19,12 +19,13 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from models.grid import StateGrid
 from models.transition import TransitionModel
 from reduction.errors import ReductionError
 
-__all__ = ["Partition", "partition", "resolve_coordinates", "block_ids"]
+__all__ = ["Partition", "partition", "resolve_coordinates", "block_ids", "aggregate_columns"]
 
 #: Largest kept-grid size for which block numbers are found with a lookup table instead of a sort.
 _LUT_MAX = 1 << 24
@@ -150,6 +151,13 @@ def block_ids(index: np.ndarray, shape: Sequence[int], axes: Sequence[int]) -> t
         return ids[rc], np.flatnonzero(present).astype(np.int64)
     cells, block = np.unique(rc, return_inverse=True)
     return block.astype(np.int64).ravel(), cells.astype(np.int64)
+
+
+def aggregate_columns(M: sp.csr_matrix, block: np.ndarray, n_blocks: int) -> sp.csr_matrix:
+    """``M @ B`` for the state-by-block indicator ``B``: the columns of ``M`` summed per block (canonical CSR)."""
+    out = sp.csr_matrix((M.data.copy(), block[M.indices], M.indptr.copy()), shape=(M.shape[0], n_blocks))
+    out.sum_duplicates()
+    return out
 
 
 def partition(model: TransitionModel, *, keep=None, drop=None) -> Partition:

@@ -33,7 +33,7 @@ import scipy.sparse as sp
 
 from models.transition import TransitionModel
 from reduction.errors import ReductionError
-from reduction.partition import Partition, partition
+from reduction.partition import Partition, aggregate_columns, partition
 from reduction.project import lift_policy, lift_values
 
 __all__ = ["Reduction", "reduce_model", "COUNT_RULES"]
@@ -92,12 +92,6 @@ class Reduction:
         return lift_values(self, J_reduced)
 
 
-def _aggregate_columns(M: sp.csr_matrix, block: np.ndarray, nb: int) -> sp.csr_matrix:
-    out = sp.csr_matrix((M.data.copy(), block[M.indices], M.indptr.copy()), shape=(M.shape[0], nb))
-    out.sum_duplicates()
-    return out
-
-
 def reduce_model(model: TransitionModel, *, keep=None, drop=None, counts: str = "sum") -> Reduction:
     """The reduced model over the kept coordinates, aggregated as the module docstring states.
 
@@ -140,18 +134,18 @@ def _reduce(model: TransitionModel, part: Partition, counts: str = "sum", *, fir
     counts_r = None
     if first is not None and (model.counts is None or counts == "ignore"):
         rows = (np.asarray(first)[:, None] * m + np.arange(m)).ravel()
-        P_r = _aggregate_columns(model.P[rows], block, nb)
+        P_r = aggregate_columns(model.P[rows], block, nb)
         cost_r = model.cost[first].ravel().astype(float)
         rule = "first member's rows (every member's rows equal them exactly)"
     else:
         red_row = (block[:, None] * m + np.arange(m)).ravel()
         S = sp.csr_matrix((np.ones(n * m), (red_row, np.arange(n * m))), shape=(nb * m, n * m))
         inv_size = np.repeat(1.0 / size, m)
-        P_mean = (sp.diags(inv_size) @ (S @ _aggregate_columns(model.P, block, nb))).tocsr()
+        P_mean = (sp.diags(inv_size) @ (S @ aggregate_columns(model.P, block, nb))).tocsr()
         cost_mean = np.bincount(red_row, weights=model.cost.ravel(), minlength=nb * m) * inv_size
         P_r, cost_r = P_mean, cost_mean
         if model.counts is not None and counts == "sum":
-            counts_r = (S @ _aggregate_columns(model.counts, block, nb)).tocsr()
+            counts_r = (S @ aggregate_columns(model.counts, block, nb)).tocsr()
             tot = np.asarray(counts_r.sum(axis=1)).ravel()
             has = tot > 0
             safe = np.where(has, tot, 1.0)

@@ -41,11 +41,17 @@ reduced size (then most dropped coordinates, then the dropped axes'
 positions, lexicographically); the first that verifies is chosen and the
 others are left untried unless ``verify_all``. The full model is solved at
 most once. At most 32 candidates that fail verification are tried before giving up.
-In statistical mode a policy fitted to the pooled samples need not match the
-optimum of the noisier full model: when no candidate verifies, the one the
-test accepts whose lifted policy reaches the goal wherever ``J*`` is finite
-and comes closest to ``J*`` (smallest largest gap) is chosen, with
-``verified=False``.
+Statistical mode. A policy fitted to the pooled samples need not match the
+optimum of the noisier full model exactly, and a cost difference inside a
+block may be one the optimal policy never uses; so a candidate is eligible
+when the terminal flags agree and the homogeneity tests of the transitions
+accept (cost differences do not reject it), and it is verified by the
+**bootstrap loss test** of :mod:`reduction.bootstrap`: the lifted reduction's
+loss against ``J*`` is within what the sampling noise explains (its bound,
+p-values and level are in the row and in ``SearchReport.loss_test``).
+Candidates that differ only in coordinates taking one value among the states
+have the same blocks and share one test. When none verifies, nothing is
+dropped.
 Dropping every coordinate is not a candidate (a model keeps at least one).
 
 Example
@@ -66,6 +72,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from models.transition import TransitionModel
+from reduction.bootstrap import LossTest, LossTestOptions, run_loss_test
 from reduction.errors import ReductionError
 from reduction.invariance import _Checker, _validate
 from reduction.partition import _make
@@ -97,13 +104,16 @@ class Candidate:
     verified: bool | None = None
     max_gap: float | None = None
     how: str = "checked"
+    loss: float | None = None
+    loss_bound: float | None = None
+    loss_p: float | None = None
 
     def as_dict(self) -> dict:
         """JSON-ready row."""
         d = asdict(self)
         d["dropped"], d["kept"] = list(self.dropped), list(self.kept)
         d["worst_pair"] = list(self.worst_pair) if self.worst_pair is not None else None
-        for k in ("statistic", "p_value", "max_gap"):
+        for k in ("statistic", "p_value", "max_gap", "loss", "loss_bound", "loss_p"):
             if d[k] is not None and not np.isfinite(d[k]):
                 d[k] = str(d[k])
         return d
@@ -121,7 +131,7 @@ class SearchReport:
         The chosen reduced model.
     verified : bool
         Its lifted optimal policy is optimal on the full model (within
-        ``verify_rtol``; see the module docstring for the statistical mode).
+        ``verify_rtol``; statistical mode: the bootstrap loss test passed).
     reduction : Reduction
         Maps between full and reduced states.
     candidates : tuple of Candidate
@@ -138,6 +148,8 @@ class SearchReport:
         Every subset tried (else greedy).
     seconds : float
         Wall time of the search, solves included.
+    loss_test : LossTest or None
+        Statistical mode: the chosen candidate's bootstrap loss test (``None`` when nothing is dropped).
     timings : dict
         Wall time of its phases: ``solve_full`` (0 when the full model was not
         solved; ``full_solved`` says), ``candidates`` (invariance and Eq. 6
@@ -163,6 +175,7 @@ class SearchReport:
     exhaustive: bool
     seconds: float
     timings: dict
+    loss_test: LossTest | None = None
 
     def as_dict(self, *, candidates: bool = True) -> dict:
         """JSON-ready summary (keys ``dropped``, ``kept``, ``verified``, ``n_states_full``, ``n_states_reduced``, ...)."""
@@ -179,6 +192,7 @@ class SearchReport:
             "n_candidates": len(self.candidates),
             "seconds": self.seconds,
             "timings": dict(self.timings),
+            "loss_test": None if self.loss_test is None else self.loss_test.as_dict(),
         }
         if candidates:
             d["candidates"] = [c.as_dict() for c in self.candidates]
@@ -192,12 +206,14 @@ class SearchReport:
             if isinstance(v, bool):
                 return "yes" if v else "no"
             return f"{v:.3g}"
-        head = ("dropped", "kept", "states", "invariant", "statistic", "p", "values-inv", "verified", "how")
+        head = ("dropped", "kept", "states", "invariant", "statistic", "p", "values-inv", "loss", "bound", "verified",
+                "how")
         rows = [head]
         for c in sorted(self.candidates, key=lambda c: (c.n_states_reduced, -len(c.dropped))):
             rows.append((",".join(c.dropped), ",".join(c.kept), str(c.n_states_reduced),
                          fmt(c.invariant) + (f" ({c.reason})" if c.reason else ""), fmt(c.statistic),
-                         fmt(c.p_value), fmt(c.values_invariant), fmt(c.verified), c.how))
+                         fmt(c.p_value), fmt(c.values_invariant), fmt(c.loss), fmt(c.loss_bound), fmt(c.verified),
+                         c.how))
         widths = [max(len(r[k]) for r in rows) for k in range(len(head))]
         lines = ["  ".join(s.ljust(w) for s, w in zip(r, widths)).rstrip() for r in rows]
         lines.insert(1, "  ".join("-" * w for w in widths))
@@ -205,6 +221,13 @@ class SearchReport:
         lines.append(f"chosen: drop {list(self.dropped)} keep {list(self.kept)}: "
                      f"{self.n_states_full} -> {self.n_states_reduced} states, verified={self.verified} "
                      f"(mode {self.mode}, {len(self.candidates)} candidates, {self.seconds:.3g} s)")
+        t = self.loss_test
+        if t is not None and t.reason == "":
+            verdict = "within" if t.passed else "beyond"
+            lines.append(f"loss test ({t.n_boot} bootstrap replicates under exact lumpability, bounds = their "
+                         f"{1 - t.level / 2:g} quantiles): worst-state loss L = {t.loss:.4g} vs bound {t.bound:.4g} "
+                         f"(p = {t.p_value:.3g}), mean loss {t.loss_mean:.4g} vs bound {t.bound_mean:.4g} "
+                         f"(p = {t.p_mean:.3g}): {verdict} sampling noise at level {t.level:g}")
         return "\n".join(lines)
 
 
@@ -233,7 +256,7 @@ def _values_invariant(ck: _Checker, block, nb, J, Q, tol_a, tol_r) -> tuple[bool
 
 def search(model: TransitionModel, *, mode: str = "auto", alpha: float = 0.01, atol: float = 1e-9,
            max_exhaustive: int = 12, verify_rtol: float | None = None, verify_all: bool = False,
-           certificate: bool = True, seed: int = 0) -> SearchReport:
+           certificate: bool = True, seed: int = 0, loss_test: LossTestOptions | None = None) -> SearchReport:
     """Find the smallest verified reduction by coordinate exclusion.
 
     Parameters
@@ -248,8 +271,8 @@ def search(model: TransitionModel, *, mode: str = "auto", alpha: float = 0.01, a
     max_exhaustive : int
         Up to this many coordinates every subset is tried; beyond, a greedy order.
     verify_rtol : float, optional
-        Relative tolerance of the verification; default 0 (exact mode) and 0.05
-        (statistical mode: the lifted pooled-model policy on the noisy full model).
+        Relative tolerance of the exact mode's verification (default 0); the
+        statistical mode's values-invariance screen uses it (default 0.05).
     verify_all : bool
         Verify every invariant or values-invariant candidate, not only until the first success.
     certificate : bool
@@ -258,6 +281,9 @@ def search(model: TransitionModel, *, mode: str = "auto", alpha: float = 0.01, a
         model; a failed certificate falls back to the paper's evaluation.
     seed : int
         Seed of the random screen and the Monte Carlo p-values.
+    loss_test : LossTestOptions, optional
+        Statistical mode: level, replicates and seed of the bootstrap loss
+        test (:mod:`reduction.bootstrap`) that verifies a candidate.
 
     Raises
     ------
@@ -278,6 +304,10 @@ def search(model: TransitionModel, *, mode: str = "auto", alpha: float = 0.01, a
     if not (np.isfinite(rtol) and rtol >= 0):
         raise ReductionError(f"verify_rtol must be finite and >= 0, got {verify_rtol!r}")
 
+    if loss_test is None:
+        loss_test = LossTestOptions(seed=seed)
+    if not isinstance(loss_test, LossTestOptions):
+        raise ReductionError(f"loss_test must be LossTestOptions, got {type(loss_test).__name__}")
     from planner.solvers import solve
 
     ck = _Checker(model, seed=seed)
@@ -362,8 +392,11 @@ def search(model: TransitionModel, *, mode: str = "auto", alpha: float = 0.01, a
         if mode == "exact":
             res = ck.exact(keep_axes, block, nb, atol=atol, screen=True)
         else:
+            # a cost difference does not reject here: the loss test judges it (the transitions are tested then)
             res = ck.statistical(block, nb, alpha=alpha, atol=atol, rng=rng)
-        if jfail:
+        if mode == "statistical":
+            jc, vinv = bool(res["invariant"]), None
+        elif jfail:
             jc, vinv = False, False
         elif res["invariant"]:
             jc, vinv = True, None          # not needed: eligible for verification anyway
@@ -402,11 +435,49 @@ def search(model: TransitionModel, *, mode: str = "auto", alpha: float = 0.01, a
 
     t2 = time.perf_counter()
     chosen, fallback, failed = None, None, 0
-    for key in sorted((k for k, c in rows.items() if c.invariant or c.values_invariant), key=order):
+    tests = {}
+    # dropping a coordinate that takes one value among the states changes no block: candidates that differ
+    # only in such coordinates share their transition test and loss test (and count once as a failure)
+    single_valued = {a for a in range(d) if np.unique(ck.index[:, a]).size == 1}
+    seen_core: dict[tuple[int, ...], Candidate] = {}
+    eligible = (k for k, c in rows.items() if c.invariant or (mode == "exact" and c.values_invariant)
+                or (mode == "statistical" and c.reason == "cost"))
+    for key in sorted(eligible, key=order):
         if chosen is None and failed >= _MAX_FAILED_VERIFICATIONS and not verify_all:
             break
         c = rows[key]
         blocks_for(key, [a for a in range(d) if a not in key])
+        if mode == "statistical":
+            core = tuple(a for a in key if a not in single_valued)
+            if core in seen_core:
+                h = seen_core[core]
+                rows[key] = _with(c, reason=h.reason, statistic=h.statistic, p_value=h.p_value,
+                                  worst_pair=h.worst_pair, worst_control=h.worst_control, verified=h.verified,
+                                  loss=h.loss, loss_bound=h.loss_bound, loss_p=h.loss_p,
+                                  how=f"as {','.join(h.dropped) or '-'} (single-valued coordinates aside)")
+                continue
+            if c.reason == "cost":
+                res = ck.statistical(*blocks_for(key, ()), alpha=alpha, atol=atol, rng=rng, check_cost=False)
+                if not res["invariant"]:
+                    rows[key] = _with(c, reason="cost, " + res["reason"], statistic=float(res["statistic"]),
+                                      p_value=res["p_value"], worst_pair=res["worst_pair"],
+                                      worst_control=int(res["worst_control"]), verified=False)
+                    seen_core[core] = rows[key]
+                    failed += 1
+                    continue
+            part = _partition_from(model, key, *blocks_of[key])
+            t = run_loss_test(model, part, loss_test, optimum()["J"])
+            tests[key] = t
+            rows[key] = _with(c, verified=bool(t), loss=t.loss, loss_bound=t.bound, loss_p=t.p_value)
+            seen_core[core] = rows[key]
+            if t and chosen is None:
+                red = _reduce(model, part)
+                chosen = (key, red, solve(red.model), True)
+                if not verify_all:
+                    break
+            elif not t:
+                failed += 1
+            continue
         exact_rows = mode == "exact" and c.invariant and c.statistic == 0.0
         keep_axes = [a for a in range(d) if a not in key]
         first = ck._some_member(blocks_of[key][0], blocks_of[key][1].size, keep_axes) if exact_rows else None
@@ -440,13 +511,14 @@ def search(model: TransitionModel, *, mode: str = "auto", alpha: float = 0.01, a
     else:
         _, red, sol, verified = chosen
     J_full = star["J"] if star else red.lift_values(sol.J)
+    chosen_test = tests.get(chosen[0]) if chosen is not None else None
     cands = tuple(rows[k] for k in sorted(rows, key=order))
     lifted = red.lift_policy(sol.policy)
     return SearchReport(red.drop, red.keep, red.model, verified, red, cands, model.n_states, red.model.n_states,
                         mode, float(alpha), float(atol), np.asarray(sol.J), np.asarray(sol.policy), lifted, J_full,
                         exhaustive, time.perf_counter() - t0,
                         {"solve_full": star.get("seconds", 0.0), "candidates": t2 - t1,
-                         "verify": time.perf_counter() - t2, "full_solved": bool(star)})
+                         "verify": time.perf_counter() - t2, "full_solved": bool(star)}, chosen_test)
 
 
 def _certify(model: TransitionModel, J_l: np.ndarray, mu_l: np.ndarray, atol: float) -> Verification | None:

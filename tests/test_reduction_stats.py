@@ -59,13 +59,16 @@ def test_search_on_a_sampled_model(truth):
 
 
 def test_search_on_few_samples_keeps_the_planted_drop(truth):
-    # 4 samples per row: the test accepts dropping c2; the pooled policy may miss the noisy full optimum
+    # 4 samples per row: the pooled policy misses the noisy full optimum, by no more than the noise explains
     for r in range(5):
         sampled = sample_counts(truth, 4, np.random.default_rng([9, r]))
         rep = search(sampled)
         assert rep.dropped == ("c2",), rep.table()
         chosen = next(c for c in rep.candidates if c.dropped == ("c2",))
-        assert chosen.invariant and chosen.verified == rep.verified and chosen.max_gap is not None
+        assert chosen.invariant and chosen.verified and rep.verified, rep.table()
+        t = rep.loss_test
+        assert t is not None and t.passed and t.loss <= t.bound and t.p_value > t.level
+        assert (chosen.loss, chosen.loss_bound, chosen.loss_p) == (t.loss, t.bound, t.p_value)
         assert np.all(np.isfinite(sampled.evaluate_policy(np.where(rep.policy_lifted < 0, 0, rep.policy_lifted))))
 
 

@@ -23,7 +23,10 @@ def register(subparsers) -> None:
     p.add_argument("--verify-rtol", type=float, default=None,
                    help="relative tolerance of the verification (default 0 exact, 0.05 statistical)")
     p.add_argument("--verify-all", action="store_true", help="verify every eligible candidate, not only the first")
-    p.add_argument("--seed", type=int, default=0, help="seed of the screen and Monte Carlo p-values (0)")
+    p.add_argument("--level", type=float, default=0.05,
+                   help="statistical mode: level of the bootstrap loss test that verifies a candidate (0.05)")
+    p.add_argument("--n-boot", type=int, default=199, help="statistical mode: bootstrap replicates (199)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the screen, Monte Carlo p-values and bootstrap (0)")
     p.add_argument("--save", metavar="PATH", help="write the chosen reduced model to PATH")
     p.set_defaults(func=run)
 
@@ -31,11 +34,12 @@ def register(subparsers) -> None:
 def run(args) -> int:
     """Run the search and print its report."""
     from models import load_model
-    from reduction import search
+    from reduction import LossTestOptions, search
 
+    options = LossTestOptions(level=args.level, n_boot=args.n_boot, seed=args.seed)
     model = load_model(args.model)
     rep = search(model, mode=args.mode, alpha=args.alpha, atol=args.atol, max_exhaustive=args.max_exhaustive,
-                 verify_rtol=args.verify_rtol, verify_all=args.verify_all, seed=args.seed)
+                 verify_rtol=args.verify_rtol, verify_all=args.verify_all, seed=args.seed, loss_test=options)
     if args.save:
         rep.reduced.save(args.save)
     if args.json:
