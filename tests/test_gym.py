@@ -306,5 +306,6 @@ def test_coarser_grid_config_for_the_learner():
     cfg = load_config("MountainCar-v0")
     coarse = replace(cfg, coordinates=tuple(replace(c, bins=c.bins // 2) for c in cfg.coordinates))
     system = GymSystem(coarse)
-    assert system.grid.shape == (25, 25, 2)
-    assert GymEnv(system).n_observations == 25 * 25 * 2
+    n = [c.bins // 2 for c in cfg.coordinates]
+    assert system.grid.shape == (*n, 2)
+    assert GymEnv(system).n_observations == n[0] * n[1] * 2

@@ -13,12 +13,12 @@ the extraction defaults:
     [[coordinates]]
     name = "position"
     range = [-1.2, 0.6]
-    bins = 51
+    bins = 45
 
     [[coordinates]]
     name = "velocity"
     range = [-0.07, 0.07]
-    bins = 51
+    bins = 45
 
     [[controls]]
     name = "push_left"
@@ -32,7 +32,7 @@ the extraction defaults:
     max_frames = 2    # repeat the action until the cell changes, at most this many frames
 
     [extract]
-    samples = 16      # K, the default of --samples
+    samples = 20      # K, the default of --samples
     resets = 100      # start cells: the cells of env.reset(seed=s), s = 0 .. resets-1
 
 Files are read with :mod:`tomllib`; :func:`config_to_dict` / :func:`config_from_dict` are an
