@@ -81,15 +81,22 @@ def k1(tmp_path_factory):
 @pytest.mark.slow
 def test_executed_motion_records_the_closed_loop_run(k1):
     from models.scara.animate import executed_motion
+    from models.scara.closed_loop import run_closed_loop
     from models.scara.extract import config_from_meta
     from models.scara.kinematics import forward
+    from models.scara.plant import ScaraSimulator
     from planner.api import Planner
 
     model = k1[0]
     cfg = config_from_meta(model.meta)
     plan = Planner(model).plan({"x": 0.49, "y": 0.28})
-    m, ex = executed_motion(plan.policy, {"x": 0.49, "y": 0.28}, config=cfg, grid=model.grid)
+    sim = ScaraSimulator(cfg)
+    m, ex = executed_motion(plan.policy, {"x": 0.49, "y": 0.28}, config=cfg, grid=model.grid, simulator=sim)
     assert ex.reached and ex.steps == plan.steps == 5
+    assert sim.simulator.get_monitor() is None  # the recording monitor is gone
+    ref = run_closed_loop(plan.policy, {"x": 0.49, "y": 0.28}, config=cfg, grid=model.grid, simulator=sim)
+    assert ref.cells == ex.cells and ref.controls == ex.controls  # recording does not change the run
+    assert np.allclose(ref.measured, ex.measured, rtol=0, atol=1e-9)
     assert m.kind == "executed" and m.t[0] == 0.0 and m.duration == pytest.approx(ex.sim_time, abs=0.02)
     assert np.allclose(m.q[-1], ex.q[-1], atol=1e-9)  # the last recorded plant step is the run's end
     assert forward(cfg, m.q[0])[:2] == pytest.approx([0.49, 0.28], abs=1e-9)
