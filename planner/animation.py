@@ -37,7 +37,9 @@ class AnimationPage:
     refined_duration : float or None
         Duration of the refined trajectory, s (None without refinement).
     replay_contact : bool or None
-        Whether the Drake replay of the refinement touched a wall (None without refinement).
+        Whether the Drake replay of the refinement touched a wall (None without a replayed refinement).
+    refine_failure : str or None
+        Why a requested refinement failed (the page then shows the other motions and says so), else None.
     seconds : float
         Wall time to make the page (planning, refinement, simulation, recording).
     """
@@ -51,6 +53,7 @@ class AnimationPage:
     reached: bool | None
     refined_duration: float | None
     replay_contact: bool | None
+    refine_failure: str | None
     seconds: float
 
 
@@ -94,7 +97,7 @@ def scara_animation(planner, start, out, *, refine: bool = False, execute: bool 
     PlanningError
         No plan from the start (off the grid, inside a wall, goal unreachable).
     AnimationError
-        The start puts the peg inside a wall, or the refinement failed.
+        The start puts the peg inside a wall.
     ValueError
         Not a SCARA model.
     """
@@ -124,11 +127,14 @@ def scara_animation(planner, start, out, *, refine: bool = False, execute: bool 
         simulator = ScaraSimulator(config)
     motions = [planned_motion(config, plan.cells, names, options=options)]
     refined = replay = None
+    notes, failure = [], None
     if refine:
         refined, replay = refine_plan(plan, config)
-        if replay is None:
-            raise AnimationError(f"the refinement failed ({refined.status}: {refined.reason}); no page without it")
-        motions.append(replayed_motion(replay))
+        if replay is None:  # shown as a line of the legend: the plan and the execution still make a page
+            failure = f"{refined.status}: {refined.reason}" if refined.reason else str(refined.status)
+            notes.append(f"refined: the CasADi refinement failed ({failure}), nothing to replay")
+        else:
+            motions.append(replayed_motion(replay))
     ex = None
     if execute:
         pose = {"x": x0, "y": y0}
@@ -140,7 +146,8 @@ def scara_animation(planner, start, out, *, refine: bool = False, execute: bool 
     markers = [(c[ix], c[iy]) for c in plan.cells]
     title = title or (f"stmplan animate: from (x={x0:g}, y={y0:g}), {plan.steps} planned steps, "
                       f"expected cost {plan.expected_cost:g}")
-    page = record_animation(config, motions, markers=markers, title=title, options=options, simulator=simulator)
+    page = record_animation(config, motions, markers=markers, title=title, notes=notes, options=options,
+                            simulator=simulator)
     path = write_animation(out, page)
     from models.scara.animate import AnimationOptions
 
@@ -151,8 +158,9 @@ def scara_animation(planner, start, out, *, refine: bool = False, execute: bool 
         path=path, size_bytes=path.stat().st_size, duration=float(duration),
         motions=tuple(m.kind for m in motions), steps=int(plan.steps),
         executed_steps=None if ex is None else int(ex.steps), reached=None if ex is None else bool(ex.reached),
-        refined_duration=None if refined is None else float(refined.duration),
-        replay_contact=None if replay is None else bool(replay.contact), seconds=time.perf_counter() - t_start)
+        refined_duration=None if replay is None else float(refined.duration),
+        replay_contact=None if replay is None else bool(replay.contact), refine_failure=failure,
+        seconds=time.perf_counter() - t_start)
 
 
 def write_scara_animations(planner, out_dir, *, refine: bool = True, execute: bool = True,

@@ -157,3 +157,19 @@ def test_page_is_one_self_contained_file(k1, tmp_path):
     animations = [c for c in commands if b"set_animation" in c]
     assert len(animations) == 1 and b"/arm/link1" in animations[0] and b"/label/" in animations[0]
     assert [p.name for p in tmp_path.iterdir()] == ["fig7.html"]
+
+
+@pytest.mark.slow
+def test_failed_refinement_still_makes_a_page_and_says_so(k1, tmp_path, capsys, monkeypatch):
+    from types import SimpleNamespace
+
+    import planner.plan_refine
+    from planner.cli import main
+
+    failed = SimpleNamespace(success=False, status="Infeasible_Problem_Detected", reason="IPOPT: infeasible")
+    monkeypatch.setattr(planner.plan_refine, "refine_plan", lambda plan, config: (failed, None))
+    page = tmp_path / "p.html"
+    assert main(["animate", str(k1[1]), "--start", "x=0.28,y=0.28", "--refine", "-o", str(page)]) == 0
+    out = capsys.readouterr().out
+    assert "refinement failed (Infeasible_Problem_Detected: IPOPT: infeasible)" in out and "refined 0" not in out
+    assert "the CasADi refinement failed (Infeasible_Problem_Detected: IPOPT: infeasible)" in page.read_text()

@@ -399,7 +399,7 @@ def _legend_html(title: str, notes: Sequence[str], opts: AnimationOptions) -> st
 
 
 def record_animation(config: ScaraConfig, motions: Sequence[Motion], *, markers: Sequence[Sequence[float]] | None = None,
-                     title: str = "SCARA peg-in-hole", options: AnimationOptions | None = None,
+                     title: str = "SCARA peg-in-hole", notes: Sequence[str] = (), options: AnimationOptions | None = None,
                      simulator=None) -> str:
     """Record ``motions`` one after the other as one Meshcat animation; the page's HTML.
 
@@ -412,6 +412,8 @@ def record_animation(config: ScaraConfig, motions: Sequence[Motion], *, markers:
         Planned cell centres, drawn as dots numbered 0, 1, ...
     title : str
         First line of the legend.
+    notes : sequence of str
+        More legend lines after the motions' own notes (e.g. a part that could not be shown).
     options : AnimationOptions, optional
     simulator : ScaraSimulator, optional
         Whose plant gives the link and peg poses (one is built when omitted).
@@ -533,8 +535,7 @@ def record_animation(config: ScaraConfig, motions: Sequence[Motion], *, markers:
     meshcat.PublishRecording()
     _frame_hole(meshcat, config)
     page = meshcat.StaticHtml()
-    notes = [m.note for m in motions if m.note]
-    legend = _legend_html(title, notes, opts)
+    legend = _legend_html(title, [m.note for m in motions if m.note] + list(notes), opts)
     cut = page.rfind("</body>")
     return page[:cut] + legend + page[cut:] if cut >= 0 else page + legend
 

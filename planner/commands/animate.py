@@ -28,6 +28,8 @@ def run(args) -> int:
     planner = Planner.from_file(args.model, PlannerOptions(reduce=args.reduce))
     page = scara_animation(planner, start, args.output, refine=args.refine, execute=args.execute)
     parts = [f"{page.steps} planned steps"]
+    if page.refine_failure is not None:
+        parts.append(f"refinement failed ({page.refine_failure})")
     if page.refined_duration is not None:
         parts.append(f"refined {page.refined_duration:.2f} s (replay {'touched a wall' if page.replay_contact else 'contact-free'})")
     if page.executed_steps is not None:
