@@ -14,7 +14,6 @@ it declares. See ``docs/model-format.md`` for the layout.
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import re
@@ -26,6 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from models._atomic import atomic_write_bytes
+from models._format import _DTYPES, FORMAT_NAME, FORMAT_VERSION, model_bytes
 from models.errors import ModelError, ModelFileError
 from models.grid import StateGrid
 from models.transition import TransitionModel
@@ -33,26 +33,8 @@ from models.transition import TransitionModel
 __all__ = ["save_model", "load_model", "model_bytes", "read_model_arrays", "FORMAT_NAME", "FORMAT_VERSION",
            "MAX_HEADER_BYTES", "MAX_HEADER_DEPTH"]
 
-FORMAT_NAME = "stmplan-transition-model"
-FORMAT_VERSION = 1
-
-#: Member name -> (dtype written, dtype kinds accepted on reading).
-_DTYPES = {
-    "header": ("|u1", "u"),
-    "cells": ("<i8", "iu"),
-    "P_data": ("<f8", "f"),
-    "P_indices": ("<i8", "iu"),
-    "P_indptr": ("<i8", "iu"),
-    "cost": ("<f8", "f"),
-    "terminal": ("|b1", "b"),
-    "counts_data": ("<f8", "f"),
-    "counts_indices": ("<i8", "iu"),
-    "counts_indptr": ("<i8", "iu"),
-}
 _REQUIRED = ("header", "cells", "P_data", "P_indices", "P_indptr", "cost", "terminal")
 _COUNTS = ("counts_data", "counts_indices", "counts_indptr")
-_ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # the earliest date a zip entry can hold
-_COMPRESSLEVEL = 1  # level 6 was 13x slower on 1e6-state models for 4% smaller files
 
 #: Largest JSON header accepted (bytes) and deepest nesting of its objects and lists.
 MAX_HEADER_BYTES = 64 << 20
@@ -61,53 +43,6 @@ _CHUNK = 1 << 20  # members are inflated in pieces of this size into their preal
 _JSON_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"', re.S)
 _OPENERS = np.frombuffer(b"[{", dtype=np.uint8)
 _CLOSERS = np.frombuffer(b"]}", dtype=np.uint8)
-
-
-def _header(model: TransitionModel) -> dict:
-    return {
-        "format": FORMAT_NAME,
-        "format_version": FORMAT_VERSION,
-        "n_states": model.n_states,
-        "n_actions": model.n_actions,
-        "nnz": int(model.P.nnz),
-        "actions": list(model.actions),
-        "coordinates": model.grid.to_json(),
-        "has_counts": model.counts is not None,
-        "counts_nnz": None if model.counts is None else int(model.counts.nnz),
-        "meta": dict(model.meta),
-    }
-
-
-def _npy_bytes(a: np.ndarray, dtype: str) -> bytes:
-    buf = io.BytesIO()
-    np.lib.format.write_array(buf, np.ascontiguousarray(a, dtype=np.dtype(dtype)), version=(1, 0), allow_pickle=False)
-    return buf.getvalue()
-
-
-def model_bytes(model: TransitionModel) -> bytes:
-    """The exact bytes :func:`save_model` writes for ``model``."""
-    header = json.dumps(_header(model), sort_keys=True, allow_nan=False, ensure_ascii=True, separators=(",", ":"))
-    arrays = {
-        "header": np.frombuffer(header.encode("utf-8"), dtype=np.uint8),
-        "cells": model.cells,
-        "P_data": model.P.data,
-        "P_indices": model.P.indices,
-        "P_indptr": model.P.indptr,
-        "cost": model.cost,
-        "terminal": model.terminal,
-    }
-    if model.counts is not None:
-        arrays.update(counts_data=model.counts.data, counts_indices=model.counts.indices,
-                      counts_indptr=model.counts.indptr)
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as zf:
-        for name, arr in arrays.items():
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.create_system = 3  # unix, whatever the platform
-            info.external_attr = 0o644 << 16
-            zf.writestr(info, _npy_bytes(arr, _DTYPES[name][0]), compresslevel=_COMPRESSLEVEL)
-    return buf.getvalue()
 
 
 def save_model(model: TransitionModel, path) -> Path:

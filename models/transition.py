@@ -582,10 +582,11 @@ class TransitionModel:
 
     # ---------------------------------------------------------------- file I/O
     def save(self, path) -> None:
-        """Write the model to ``path`` (``.npz`` + JSON header), atomically."""
-        from models.io import save_model
+        """Write the model to ``path`` (``.npz`` + JSON header), atomically (as :func:`models.io.save_model`)."""
+        from models._atomic import atomic_write_bytes
+        from models._format import model_bytes  # the writer only: models.io imports this module, not vice versa
 
-        save_model(self, path)
+        atomic_write_bytes(path, model_bytes(self))
 
     def __repr__(self) -> str:
         return (f"TransitionModel(n_states={self.n_states}, n_actions={self.n_actions}, "

@@ -474,3 +474,13 @@ def test_unused_members_are_checked_but_not_read(tmp_path):
     assert models_equal(load_model(write(tmp_path / "a.npz", h, a)), paper_maze())
     _, arrays = read_model_arrays(tmp_path / "a.npz")
     assert "extra" not in arrays
+
+
+def test_io_and_transition_do_not_import_each_other():
+    """models.transition writes files through models._format; only the reader (models.io) imports the model type."""
+    import grimp
+
+    graph = grimp.build_graph("models")
+    assert graph.find_shortest_chain(importer="models.transition", imported="models.io") is None
+    assert graph.find_shortest_chain(importer="models._format", imported="models.transition") is None
+    assert graph.find_shortest_chain(importer="models.io", imported="models.transition") is not None
