@@ -56,7 +56,7 @@ from models.errors import ModelError
 from models.system import StepResult, System, identity_digest
 from models.transition import TransitionModel
 
-__all__ = ["extract", "ExtractionInterrupted", "remove_shards", "RemovedShards", "file_lock", "SHARD_FORMAT",
+__all__ = ["extract", "ExtractionInterrupted", "ShardWarning", "remove_shards", "RemovedShards", "file_lock", "SHARD_FORMAT",
            "MANIFEST_NAME", "LOCK_NAME"]
 
 SHARD_FORMAT = "stmplan-shard-2"
@@ -71,6 +71,10 @@ _PARENT_POLL_S = 1.0
 
 class ExtractionInterrupted(RuntimeError):
     """Raised by an ``on_shard`` callback to stop a run (the shards written so far are kept)."""
+
+
+class ShardWarning(UserWarning):
+    """A shard folder held damaged shards: they were ignored and their samples drawn again."""
 
 
 # ------------------------------------------------------------------ locks
@@ -334,7 +338,7 @@ def _open_shards(shard_dir: Path, manifest: dict, resume: bool, created: bool, n
                 done[key] = r
         if damaged:
             warnings.warn(f"shard folder {str(shard_dir)!r}: ignored damaged shard(s) {', '.join(damaged)}; "
-                          f"their samples are drawn again", stacklevel=3)
+                          f"their samples are drawn again", ShardWarning, stacklevel=3)
     else:
         if files:
             raise ModelError(f"shard folder {str(shard_dir)!r} holds shard files ({files[0][1].name}, ...) but no "

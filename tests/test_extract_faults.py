@@ -310,3 +310,18 @@ def test_the_schedulers_tasks_go_when_the_client_is_killed(tmp_path):
         _, err = resumed.communicate(timeout=120)
         assert resumed.returncode == 0, err
     _same(reference, load_model(out))
+
+
+def test_the_cli_reports_a_damaged_shard_in_one_line_and_keeps_it(tmp_path, capsys):
+    from planner.cli import main
+
+    shards = tmp_path / "m.npz.shards"
+    _partial(shards, seed=0)
+    victim = sorted(shards.glob("shard-*.json"))[1]
+    victim.write_text(victim.read_text()[:40])
+    assert main(["extract", "toy_system:Walker", "-o", str(tmp_path / "m.npz"), "--samples", "2", "--resume",
+                 "--no-progress", "--workers", "1"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert any(line.startswith("stmplan: warning: ") and victim.name in line and "damaged" in line for line in err)
+    _same(_reference(seed=0), load_model(tmp_path / "m.npz"))
+    assert [p.name for p in shards.iterdir()] == [victim.name]  # not recognisably ours any more: kept

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
 __all__ = ["register", "run"]
@@ -120,7 +121,7 @@ def build_system(args):
 
 
 def run(args) -> int:
-    from models.extract import extract, file_lock, remove_shards
+    from models.extract import ShardWarning, extract, file_lock, remove_shards
 
     _positive("seed", args.seed, 0)
     for name in ("workers", "dask_workers", "max_states", "chunk_size"):
@@ -149,9 +150,16 @@ def run(args) -> int:
                 workers = (max(1, len(client.scheduler_info().get("workers", {}))) if args.scheduler
                            else args.dask_workers)
                 executor = client.get_executor()
-            model = extract(system, samples=args.samples, seed=args.seed, executor=executor, workers=workers,
-                            shard_dir=shard_dir, resume=args.resume, progress=not args.no_progress,
-                            max_states=args.max_states, chunk_size=args.chunk_size)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", ShardWarning)
+                model = extract(system, samples=args.samples, seed=args.seed, executor=executor, workers=workers,
+                                shard_dir=shard_dir, resume=args.resume, progress=not args.no_progress,
+                                max_states=args.max_states, chunk_size=args.chunk_size)
+            for w in caught:
+                if issubclass(w.category, ShardWarning):
+                    print(f"stmplan: warning: {w.message}", file=sys.stderr)
+                else:
+                    warnings.showwarning(w.message, w.category, w.filename, w.lineno)
         finally:
             if client is not None:
                 client.close()
