@@ -36,7 +36,7 @@ from models.errors import ModelError
 from models.grid import Coordinate, StateGrid
 from models.transition import TransitionModel
 
-__all__ = ["load_prism", "build_storm_model", "from_storm", "STORMPY_HINT"]
+__all__ = ["load_prism", "build_storm_model", "from_storm", "rmin_formula", "STORMPY_HINT"]
 
 #: How to install the optional dependency, for error messages.
 STORMPY_HINT = "reading PRISM models needs stormpy: pip install 'stmplan[storm]' (or pip install stormpy)"
@@ -114,7 +114,7 @@ def build_storm_model(path, *, constants=None):
     if not path.is_file():
         raise ModelError(f"{where} does not exist")
     with _storm_errors(f"{where} cannot be parsed"):
-        program = stormpy.parse_prism_program(str(path))
+        program = stormpy.parse_prism_program(str(path), prism_compatibility=True)  # read files as PRISM does
     kind = program.model_type.name
     if kind not in ("MDP", "DTMC"):
         raise ModelError(f"{where} is a {kind}; stmplan imports only MDPs and DTMCs")
@@ -281,7 +281,7 @@ def from_storm(program, model, *, goal: str, reward: str | None = None, source: 
         c_row += np.asarray(Pr.multiply(R).sum(axis=1)).ravel()
     if np.any(c_row < 0):
         r = int(np.flatnonzero(c_row < 0)[0])
-        raise ModelError(f"reward model {reward!r} gives a negative reward {c_row[r]!r} in state {state_of_row[r]}; "
+        raise ModelError(f"reward model {reward!r} gives a negative reward {float(c_row[r])!r} in state {state_of_row[r]}; "
                          f"costs must be non-negative")
 
     goal_states = np.zeros(n, dtype=bool)
@@ -313,6 +313,15 @@ def from_storm(program, model, *, goal: str, reward: str | None = None, source: 
     }
     return TransitionModel(grid, cells, tuple(names), P, cost, goal_states, meta=meta,
                            enabled=None if enabled.all() else enabled)
+
+
+def rmin_formula(goal: str, reward: str | None) -> str:
+    """Storm's formula for the optimal cost-to-go of an imported model, ``R{"reward"}min=? [F "goal"]``.
+
+    An unnamed reward model (``reward`` empty or None) is addressed without a name.
+    """
+    head = f'R{{"{reward}"}}min' if reward else "Rmin"
+    return f'{head}=? [F "{goal}"]'
 
 
 def load_prism(path, *, goal: str, reward: str | None = None, constants=None) -> TransitionModel:
