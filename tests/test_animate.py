@@ -1,6 +1,6 @@
 """``stmplan animate`` and :mod:`models.scara.animate` without a browser: motions, pages, errors.
 
-The SCARA model is the session's K = 1 model (the cache shared with ``tests/test_scara_plan.py``).
+The SCARA model is the session's K = 1 model (``conftest.scara_k1``).
 """
 
 from __future__ import annotations
@@ -70,12 +70,9 @@ def test_check_start_and_page_suffix(tmp_path):
 
 # ----------------------------------------------------------------- on the SCARA model (Drake)
 @pytest.fixture(scope="module")
-def k1(tmp_path_factory):
-    from planner.reproduce import cached_extract
-
-    model, path, _ = cached_extract(samples=1, seed=0, cache_dir=tmp_path_factory.getbasetemp() / "stmplan-model-cache",
-                                    workers=2)
-    return model, path
+def k1(scara_k1):
+    """``(model, path)``: the session's K = 1 SCARA model (conftest.scara_k1)."""
+    return scara_k1
 
 
 @pytest.mark.slow

@@ -1,8 +1,8 @@
 """``stmplan animate`` pages in a real browser: headless Chromium renders them from disk with software WebGL.
 
 Chromium (Debian's ``chromium`` package) is required in CI (``CI=true``: the test fails without it);
-elsewhere the test skips with the reason. The model is the session's K = 1 SCARA model (the cache
-shared with ``tests/test_scara_plan.py``).
+elsewhere the test skips with the reason. The model is the session's K = 1 SCARA model
+(``conftest.scara_k1``).
 """
 
 from __future__ import annotations
@@ -55,18 +55,15 @@ def _peg_mask(img: np.ndarray) -> np.ndarray:
     return (b > 190) & (r < 110) & (g > 80) & (g < 150)
 
 
-@pytest.fixture(scope="module")
-def chromium() -> str:
+@pytest.fixture(scope="session")
+def chromium() -> str:  # session scope: checked before the session's model is extracted
     return _chromium()
 
 
 @pytest.fixture(scope="module")
-def k1_model(tmp_path_factory):
-    from planner.reproduce import cached_extract
-
-    _, path, _ = cached_extract(samples=1, seed=0, cache_dir=tmp_path_factory.getbasetemp() / "stmplan-model-cache",
-                                workers=2)
-    return path
+def k1_model(scara_k1):
+    """Path of the session's K = 1 SCARA model file (conftest.scara_k1)."""
+    return scara_k1[1]
 
 
 def test_page_plays_in_chromium(chromium, k1_model, tmp_path, capsys):
