@@ -77,11 +77,18 @@ def cost_distribution(model: TransitionModel, J: np.ndarray, keep: Sequence[str]
     J = np.asarray(J, dtype=float)
     if J.shape != (model.n_states,):
         raise ValueError(f"J must have shape (n_states,) = {(model.n_states,)}, got {J.shape}")
+    from reduction.partition import block_ids
+    from reduction.project import project_blocks
+
     axes = [model.grid.axis(k) for k in keep]
-    idx = model.state_index[:, axes]
     shape = tuple(model.grid.coordinates[a].size for a in axes)
-    out = np.full(shape, np.inf)
-    np.minimum.at(out, tuple(idx.T), J)
+    block, cells = block_ids(model.state_index, model.grid.shape, sorted(axes))
+    # block_ids numbers the kept sub-grid in grid order; the result's axes follow ``keep``
+    order = sorted(range(len(axes)), key=lambda k: axes[k])
+    J_b = project_blocks(J, np.zeros(model.n_states, dtype=np.int64), block, cells.size)[0]
+    grid_order = np.full(int(np.prod([shape[k] for k in order])), np.inf)
+    grid_order[cells] = J_b
+    out = np.transpose(grid_order.reshape([shape[k] for k in order]), np.argsort(order))
     values = tuple(model.grid.coordinates[a].values for a in axes)
     return CostDistribution(tuple(keep), values, out)
 

@@ -14,12 +14,19 @@ from reduction.bootstrap import LossTest, LossTestOptions, loss_test, null_model
 from reduction.errors import ReductionError
 from reduction.invariance import InvarianceResult, check_invariance
 from reduction.partition import Partition, partition
-from reduction.project import ProjectedValues, Verification, lift_policy, lift_values, project_values, verify_policy
+from reduction.project import (
+                               ProjectedValues,
+                               Verification,
+                               lift_policy,
+                               lift_values,
+                               project_blocks,
+                               project_values,
+                               verify_policy,
+)
 from reduction.quotient import Reduction, reduce_model
-from reduction.search import Candidate, SearchReport, search
+from reduction.search import SearchCandidate, SearchOptions, SearchReport, search
 
 __all__ = [
-    "Candidate",
     "InvarianceResult",
     "LossTest",
     "LossTestOptions",
@@ -27,6 +34,8 @@ __all__ = [
     "ProjectedValues",
     "Reduction",
     "ReductionError",
+    "SearchCandidate",
+    "SearchOptions",
     "SearchReport",
     "Verification",
     "check_invariance",
@@ -35,6 +44,7 @@ __all__ = [
     "loss_test",
     "null_model",
     "partition",
+    "project_blocks",
     "project_values",
     "reduce_model",
     "search",

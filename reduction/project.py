@@ -30,7 +30,8 @@ from models.transition import TransitionModel
 from reduction.errors import ReductionError
 from reduction.partition import partition
 
-__all__ = ["ProjectedValues", "Verification", "project_values", "lift_policy", "lift_values", "verify_policy"]
+__all__ = ["ProjectedValues", "Verification", "project_values", "project_blocks", "lift_policy", "lift_values",
+           "verify_policy"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -144,13 +145,47 @@ def project_values(model: TransitionModel, J, policy, *, keep=None, drop=None) -
     n = model.n_states
     J = _as_vector(J, n, "J", integer=False)
     mu = _as_vector(policy, n, "policy", integer=True)
-    order = np.lexsort((np.arange(n), J, part.block))
-    first = np.r_[True, part.block[order][1:] != part.block[order][:-1]]
-    argmin = order[first].astype(np.int64)
-    out = dict(J=J[argmin], policy=mu[argmin], argmin=argmin)
+    J_r, mu_r, argmin = project_blocks(J, mu, part.block, part.n_blocks)
+    out = dict(J=J_r, policy=mu_r, argmin=argmin)
     for a in out.values():
         a.flags.writeable = False
     return ProjectedValues(part.keep, part.drop, grid=part.grid, cells=part.cells, block=part.block, **out)
+
+
+def project_blocks(J: np.ndarray, policy: np.ndarray, block: np.ndarray, n_blocks: int
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. 6 for a given state -> block map (the one implementation; tie rule of the module docstring).
+
+    Parameters
+    ----------
+    J : float array, shape (n_states,)
+    policy : int array, shape (n_states,)
+    block : int array, shape (n_states,)
+        Block of every state, in ``0 .. n_blocks - 1``.
+    n_blocks : int
+
+    Returns
+    -------
+    J_r : float array, shape (n_blocks,)
+        Least ``J`` of every block (``inf`` at a block without members).
+    policy_r : int array, shape (n_blocks,)
+        The policy at that member (``-1`` at a block without members).
+    argmin : int array, shape (n_blocks,)
+        That member (``-1`` at a block without members).
+    """
+    J = np.asarray(J, dtype=float)
+    block = np.asarray(block, dtype=np.int64)
+    n = J.size
+    order = np.lexsort((np.arange(n), J, block))
+    first = np.r_[True, block[order][1:] != block[order][:-1]] if n else np.zeros(0, dtype=bool)
+    members = order[first].astype(np.int64)
+    argmin = np.full(int(n_blocks), -1, dtype=np.int64)
+    argmin[block[members]] = members
+    J_r = np.full(int(n_blocks), np.inf)
+    mu_r = np.full(int(n_blocks), -1, dtype=np.int64)
+    J_r[block[members]] = J[members]
+    mu_r[block[members]] = np.asarray(policy, dtype=np.int64)[members]
+    return J_r, mu_r, argmin
 
 
 def _block_of(obj) -> np.ndarray:

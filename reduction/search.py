@@ -67,7 +67,7 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -79,7 +79,7 @@ from reduction.partition import _make
 from reduction.project import Verification, verify_policy
 from reduction.quotient import Reduction, _reduce, reduce_model
 
-__all__ = ["Candidate", "SearchReport", "search", "SEARCH_MODES"]
+__all__ = ["SearchCandidate", "SearchOptions", "SearchReport", "search", "SEARCH_MODES"]
 
 SEARCH_MODES = ("auto", "exact", "statistical")
 
@@ -88,7 +88,7 @@ _MAX_FAILED_VERIFICATIONS = 32
 
 
 @dataclass(frozen=True)
-class Candidate:
+class SearchCandidate:
     """One row of the search: a set of dropped coordinates and what was found about it."""
 
     dropped: tuple[str, ...]
@@ -134,7 +134,7 @@ class SearchReport:
         ``verify_rtol``; statistical mode: the bootstrap loss test passed).
     reduction : Reduction
         Maps between full and reduced states.
-    candidates : tuple of Candidate
+    candidates : tuple of SearchCandidate
     n_states_full, n_states_reduced : int
     mode : str
         ``"exact"`` or ``"statistical"`` (after resolving ``"auto"``).
@@ -162,7 +162,7 @@ class SearchReport:
     reduced: TransitionModel
     verified: bool
     reduction: Reduction
-    candidates: tuple[Candidate, ...]
+    candidates: tuple[SearchCandidate, ...]
     n_states_full: int
     n_states_reduced: int
     mode: str
@@ -254,271 +254,357 @@ def _values_invariant(ck: _Checker, block, nb, J, Q, tol_a, tol_r) -> tuple[bool
     return True, bool(np.all(q <= J[live] + tol[live]))
 
 
-def search(model: TransitionModel, *, mode: str = "auto", alpha: float = 0.01, atol: float = 1e-9,
-           max_exhaustive: int = 12, verify_rtol: float | None = None, verify_all: bool = False,
-           certificate: bool = True, seed: int = 0, loss_test: LossTestOptions | None = None) -> SearchReport:
-    """Find the smallest verified reduction by coordinate exclusion.
+@dataclass(frozen=True)
+class SearchOptions:
+    """Options of :func:`search`.
 
-    Parameters
+    Attributes
     ----------
-    model : TransitionModel
     mode : {"auto", "exact", "statistical"}
         ``auto``: statistical when the model has counts and is not deterministic, else exact.
     alpha : float
-        False-alarm level per candidate of the statistical mode.
+        False-alarm level per candidate of the statistical mode's homogeneity tests (default 0.01).
     atol : float
-        Tolerance of the exact checks and of the verification (scaled by ``max(1, |J*|)``).
+        Tolerance of the exact checks and of the verification (scaled by ``max(1, |J*|)``; default 1e-9).
     max_exhaustive : int
-        Up to this many coordinates every subset is tried; beyond, a greedy order.
+        Up to this many coordinates every subset is tried; beyond, a greedy order (default 12).
     verify_rtol : float, optional
         Relative tolerance of the exact mode's verification (default 0); the
         statistical mode's values-invariance screen uses it (default 0.05).
     verify_all : bool
-        Verify every invariant or values-invariant candidate, not only until the first success.
+        Verify every eligible candidate, not only until the first success.
     certificate : bool
         Exact mode, every live cost positive: accept a lifted policy by the
         Bellman certificate (module docstring) instead of solving the full
         model; a failed certificate falls back to the paper's evaluation.
     seed : int
-        Seed of the random screen and the Monte Carlo p-values.
+        Seed of the random screen and the Monte Carlo p-values (and of the
+        bootstrap when ``loss_test`` is not given).
     loss_test : LossTestOptions, optional
         Statistical mode: level, replicates and seed of the bootstrap loss
         test (:mod:`reduction.bootstrap`) that verifies a candidate.
+    """
+
+    mode: str = "auto"
+    alpha: float = 0.01
+    atol: float = 1e-9
+    max_exhaustive: int = 12
+    verify_rtol: float | None = None
+    verify_all: bool = False
+    certificate: bool = True
+    seed: int = 0
+    loss_test: LossTestOptions | None = None
+
+    def __post_init__(self) -> None:
+        if self.mode not in SEARCH_MODES:
+            raise ReductionError(f"mode must be one of {list(SEARCH_MODES)}, got {self.mode!r}")
+        _validate("exact", self.atol, self.alpha)
+        if self.max_exhaustive < 0:
+            raise ReductionError(f"max_exhaustive must be >= 0, got {self.max_exhaustive!r}")
+        r = self.verify_rtol
+        if r is not None and not (np.isfinite(r) and r >= 0):
+            raise ReductionError(f"verify_rtol must be finite and >= 0, got {r!r}")
+        if self.loss_test is not None and not isinstance(self.loss_test, LossTestOptions):
+            raise ReductionError(f"loss_test must be LossTestOptions, got {type(self.loss_test).__name__}")
+
+
+def search(model: TransitionModel, options: SearchOptions | None = None, *, mode: str | None = None,
+           alpha: float | None = None, atol: float | None = None, max_exhaustive: int | None = None,
+           verify_rtol: float | None = None, verify_all: bool | None = None, certificate: bool | None = None,
+           seed: int | None = None, loss_test: LossTestOptions | None = None) -> SearchReport:
+    """Find the smallest verified reduction by coordinate exclusion.
+
+    Parameters
+    ----------
+    model : TransitionModel
+    options : SearchOptions, optional
+        Defaults: ``SearchOptions()``.
+    mode, alpha, atol, max_exhaustive, verify_rtol, verify_all, certificate, seed, loss_test
+        Each given keyword replaces that field of ``options``.
 
     Raises
     ------
     ReductionError
-        Bad mode or parameters.
+        Bad options, or the statistical mode on a model without counts.
     """
+    options = SearchOptions() if options is None else options
+    if not isinstance(options, SearchOptions):
+        raise ReductionError(f"options must be SearchOptions, got {type(options).__name__}")
+    given = dict(mode=mode, alpha=alpha, atol=atol, max_exhaustive=max_exhaustive, verify_rtol=verify_rtol,
+                 verify_all=verify_all, certificate=certificate, seed=seed, loss_test=loss_test)
+    options = replace(options, **{k: v for k, v in given.items() if v is not None})
     t0 = time.perf_counter()
-    if mode not in SEARCH_MODES:
-        raise ReductionError(f"mode must be one of {list(SEARCH_MODES)}, got {mode!r}")
-    if mode == "auto":
-        mode = "statistical" if (model.counts is not None and not model.is_deterministic) else "exact"
-    _validate(mode, atol, alpha)
-    if mode == "statistical" and model.counts is None:
-        raise ReductionError("statistical mode needs a model with sample counts (model.counts is None)")
-    if max_exhaustive < 0:
-        raise ReductionError(f"max_exhaustive must be >= 0, got {max_exhaustive!r}")
-    rtol = (0.05 if mode == "statistical" else 0.0) if verify_rtol is None else float(verify_rtol)
-    if not (np.isfinite(rtol) and rtol >= 0):
-        raise ReductionError(f"verify_rtol must be finite and >= 0, got {verify_rtol!r}")
-
-    if loss_test is None:
-        loss_test = LossTestOptions(seed=seed)
-    if not isinstance(loss_test, LossTestOptions):
-        raise ReductionError(f"loss_test must be LossTestOptions, got {type(loss_test).__name__}")
-    from planner.solvers import solve
-
-    ck = _Checker(model, seed=seed)
-    live_cost = model.cost[~model.terminal]
-    # every control costs something at every live state: Bellman's equation then has J* as its only
-    # solution, and a proper lifted policy whose values satisfy it is optimal without solving the full model
-    certify = mode == "exact" and certificate and (live_cost.size == 0 or float(live_cost.min()) > 0.0)
-    star = {}
-
-    def optimum():
-        """The full model's solution (solved on first use)."""
-        if not star:
-            t = time.perf_counter()
-            full = solve(model)
-            star.update(full=full, J=np.asarray(full.J, dtype=float), Q=np.asarray(full.Q, dtype=float),
-                        seconds=time.perf_counter() - t)
-            ck.policy_star = np.asarray(full.policy, dtype=np.int64)
-        return star
-
-    if not certify:
-        optimum()
+    run = _Search(model, options)
+    run.enumerate()
     t1 = time.perf_counter()
-    names, d, shape = model.coordinate_names, model.grid.ndim, model.grid.shape
-    rng = np.random.default_rng(seed)
-    rows: dict[tuple[int, ...], Candidate] = {}
+    chosen = run.verify()
+    return run.report(chosen, t0, t1)
 
-    product = model.n_states == model.grid.n_cells
-    jconst: dict[tuple[int, ...], bool] = {}
 
-    total = math.prod(shape)
-    blocks_of: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
+class _Search:
+    """One search: the model's checker, the candidate rows and the full model's solution (solved once)."""
 
-    all_axes = tuple(range(d))
+    def __init__(self, model: TransitionModel, options: SearchOptions):
+        mode = options.mode
+        if mode == "auto":
+            mode = "statistical" if (model.counts is not None and not model.is_deterministic) else "exact"
+        if mode == "statistical" and model.counts is None:
+            raise ReductionError("statistical mode needs a model with sample counts (model.counts is None)")
+        self.model, self.options, self.mode = model, options, mode
+        self.rtol = (0.05 if mode == "statistical" else 0.0) if options.verify_rtol is None \
+            else float(options.verify_rtol)
+        self.loss_options = options.loss_test if options.loss_test is not None \
+            else LossTestOptions(seed=options.seed)
+        self.ck = _Checker(model, seed=options.seed)
+        live_cost = model.cost[~model.terminal]
+        # every control costs something at every live state: Bellman's equation then has J* as its only
+        # solution, and a proper lifted policy whose values satisfy it is optimal without solving the full model
+        self.certify = mode == "exact" and options.certificate and \
+            (live_cost.size == 0 or float(live_cost.min()) > 0.0)
+        self.star: dict = {}
+        self.rows: dict[tuple[int, ...], SearchCandidate] = {}
+        self.jconst: dict[tuple[int, ...], bool] = {}
+        self.blocks_of: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
+        self.tests: dict[tuple[int, ...], LossTest] = {}
+        self.d = model.grid.ndim
+        self.product = model.n_states == model.grid.n_cells
+        self.rng = np.random.default_rng(options.seed)
+        self.exhaustive = self.d <= options.max_exhaustive
+        if not self.certify:
+            self.optimum()
 
-    def blocks_for(drop_axes, keep_axes):
-        if drop_axes not in blocks_of:
-            blocks_of[drop_axes] = ck.blocks(keep_axes)
-        block, cells = blocks_of[drop_axes]
+    # ------------------------------------------------------------------ shared pieces
+    def optimum(self) -> dict:
+        """The full model's solution (solved on first use)."""
+        if not self.star:
+            from planner.solvers import solve
+
+            t = time.perf_counter()
+            full = solve(self.model)
+            self.star.update(full=full, J=np.asarray(full.J, dtype=float), Q=np.asarray(full.Q, dtype=float),
+                             seconds=time.perf_counter() - t)
+            self.ck.policy_star = np.asarray(full.policy, dtype=np.int64)
+        return self.star
+
+    def keep_axes(self, drop_axes) -> list[int]:
+        return [a for a in range(self.d) if a not in drop_axes]
+
+    def blocks(self, drop_axes) -> tuple[np.ndarray, int]:
+        """Block of every state and the number of blocks when dropping ``drop_axes`` (cached)."""
+        if drop_axes not in self.blocks_of:
+            self.blocks_of[drop_axes] = self.ck.blocks(self.keep_axes(drop_axes))
+        block, cells = self.blocks_of[drop_axes]
         return block, int(cells.size)
 
-    def evaluate(drop_axes: tuple[int, ...]) -> Candidate:
-        c = rows.get(drop_axes)
-        if c is not None:
-            return c
-        keep_axes = [a for a in all_axes if a not in drop_axes]
-        dropped, kept = tuple(names[a] for a in drop_axes), tuple(names[a] for a in keep_axes)
-        subsets = [t for t in (drop_axes[:k] + drop_axes[k + 1:] for k in range(len(drop_axes))) if t in rows] \
-            if len(drop_axes) > 1 else []
-        nb = total // math.prod(shape[a] for a in drop_axes) if product else None
-        jfail = any(not jconst[t] for t in subsets)
-        # a terminal or cost difference between two states of one block stays one for every superset
-        for t in subsets:
-            h = rows[t]
-            if not h.invariant and h.reason in ("terminal", "cost"):
-                if nb is None:
-                    nb = blocks_for(drop_axes, keep_axes)[1]
-                jc = False if jfail or (h.reason == "terminal" and certify) else None
-                if jc is None:
-                    block, nb = blocks_for(drop_axes, keep_axes)
-                    opt = optimum()
-                    jc, vinv = _values_invariant(ck, block, nb, opt["J"], opt["Q"], atol, rtol)
-                else:
-                    vinv = False
-                jconst[drop_axes] = jc
-                c = Candidate(dropped, kept, nb, False, h.reason, h.statistic, h.p_value, h.worst_pair,
-                              h.worst_control, vinv, how="inherited from " + ",".join(h.dropped))
-                rows[drop_axes] = c
-                return c
-        # the join of two exact coordinate bisimulations on a product grid is one (exact zeros only)
-        if mode == "exact" and product and subsets:
-            for k, a in enumerate(drop_axes):
-                rest, one = drop_axes[:k] + drop_axes[k + 1:], rows.get((a,))
-                r = rows.get(rest)
-                if r is not None and one is not None and r.invariant and one.invariant \
-                        and r.statistic == 0.0 and one.statistic == 0.0:
-                    jconst[drop_axes] = not jfail
-                    c = Candidate(dropped, kept, nb, True, "", 0.0, None, None, -1, False if jfail else None,
-                                  how=f"join of {','.join(r.dropped)} and {names[a]}")
-                    rows[drop_axes] = c
-                    return c
-        block, nb = blocks_for(drop_axes, keep_axes)
-        if mode == "exact":
-            res = ck.exact(keep_axes, block, nb, atol=atol, screen=True)
-        else:
-            # a cost difference does not reject here: the loss test judges it (the transitions are tested then)
-            res = ck.statistical(block, nb, alpha=alpha, atol=atol, rng=rng)
-        if mode == "statistical":
-            jc, vinv = bool(res["invariant"]), None
-        elif jfail:
-            jc, vinv = False, False
-        elif res["invariant"]:
-            jc, vinv = True, None          # not needed: eligible for verification anyway
-        elif res["reason"] == "terminal" and certify:
-            jc, vinv = False, False        # J* = 0 at the terminal member, >= the least cost > 0 at the other
-        else:
-            opt = optimum()
-            jc, vinv = _values_invariant(ck, block, nb, opt["J"], opt["Q"], atol, rtol)
-        jconst[drop_axes] = jc
-        c = Candidate(dropped, kept, nb, bool(res["invariant"]), res["reason"], float(res["statistic"]),
-                      res["p_value"], res["worst_pair"], int(res["worst_control"]), vinv, how="checked")
-        rows[drop_axes] = c
-        return c
+    def names(self, axes) -> tuple[str, ...]:
+        return tuple(self.model.coordinate_names[a] for a in axes)
 
-    exhaustive = d <= max_exhaustive
-    if exhaustive:
-        for k in range(1, d):
-            for drop_axes in itertools.combinations(range(d), k):
-                evaluate(drop_axes)
-    else:
-        single = tuple(a for a in range(d) if shape[a] == 1
-                       or np.unique(ck.index[:, a]).size == 1)
+    # ------------------------------------------------------------------ candidates
+    def enumerate(self) -> None:
+        """Every non-empty proper subset (exhaustive), or a greedy order past ``max_exhaustive`` coordinates."""
+        d = self.d
+        if self.exhaustive:
+            for k in range(1, d):
+                for drop_axes in itertools.combinations(range(d), k):
+                    self.candidate(drop_axes)
+            return
+        single = tuple(a for a in range(d) if self.model.grid.shape[a] == 1
+                       or np.unique(self.ck.index[:, a]).size == 1)
         current = single[: d - 1]
         if current:
-            evaluate(current)
+            self.candidate(current)
         while len(current) < d - 1:
-            options = [evaluate(tuple(sorted(current + (a,)))) for a in range(d) if a not in current]
-            ok = [(c.n_states_reduced, c.dropped, tuple(sorted(model.grid.axis(x) for x in c.dropped)))
+            options = [self.candidate(tuple(sorted(current + (a,)))) for a in range(d) if a not in current]
+            ok = [(c.n_states_reduced, c.dropped, tuple(sorted(self.model.grid.axis(x) for x in c.dropped)))
                   for c in options if c.invariant or c.values_invariant]
             if not ok:
                 break
             current = min(ok)[2]
 
-    def order(key):
-        return (rows[key].n_states_reduced, -len(key), key)
+    def candidate(self, drop_axes: tuple[int, ...]) -> SearchCandidate:
+        """The row of ``drop_axes``: inherited, joined or checked on the model (module docstring)."""
+        if drop_axes in self.rows:
+            return self.rows[drop_axes]
+        subsets = [t for t in (drop_axes[:k] + drop_axes[k + 1:] for k in range(len(drop_axes))) if t in self.rows] \
+            if len(drop_axes) > 1 else []
+        jfail = any(not self.jconst[t] for t in subsets)
+        c = self._inherited(drop_axes, subsets, jfail) or self._joined(drop_axes, subsets, jfail) \
+            or self._checked(drop_axes, jfail)
+        self.rows[drop_axes] = c
+        return c
 
-    t2 = time.perf_counter()
-    chosen, fallback, failed = None, None, 0
-    tests = {}
-    # dropping a coordinate that takes one value among the states changes no block: candidates that differ
-    # only in such coordinates share their transition test and loss test (and count once as a failure)
-    single_valued = {a for a in range(d) if np.unique(ck.index[:, a]).size == 1}
-    seen_core: dict[tuple[int, ...], Candidate] = {}
-    eligible = (k for k, c in rows.items() if c.invariant or (mode == "exact" and c.values_invariant)
-                or (mode == "statistical" and c.reason == "cost"))
-    for key in sorted(eligible, key=order):
-        if chosen is None and failed >= _MAX_FAILED_VERIFICATIONS and not verify_all:
-            break
-        c = rows[key]
-        blocks_for(key, [a for a in range(d) if a not in key])
-        if mode == "statistical":
-            core = tuple(a for a in key if a not in single_valued)
-            if core in seen_core:
-                h = seen_core[core]
-                rows[key] = _with(c, reason=h.reason, statistic=h.statistic, p_value=h.p_value,
-                                  worst_pair=h.worst_pair, worst_control=h.worst_control, verified=h.verified,
-                                  loss=h.loss, loss_bound=h.loss_bound, loss_p=h.loss_p,
-                                  how=f"as {','.join(h.dropped) or '-'} (single-valued coordinates aside)")
+    def _n_reduced(self, drop_axes) -> int:
+        if self.product:
+            shape = self.model.grid.shape
+            return math.prod(shape) // math.prod(shape[a] for a in drop_axes)
+        return self.blocks(drop_axes)[1]
+
+    def _inherited(self, drop_axes, subsets, jfail) -> SearchCandidate | None:
+        """A terminal or cost difference between two states of one block stays one for every superset."""
+        for t in subsets:
+            h = self.rows[t]
+            if h.invariant or h.reason not in ("terminal", "cost"):
                 continue
-            if c.reason == "cost":
-                res = ck.statistical(*blocks_for(key, ()), alpha=alpha, atol=atol, rng=rng, check_cost=False)
-                if not res["invariant"]:
-                    rows[key] = _with(c, reason="cost, " + res["reason"], statistic=float(res["statistic"]),
-                                      p_value=res["p_value"], worst_pair=res["worst_pair"],
-                                      worst_control=int(res["worst_control"]), verified=False)
-                    seen_core[core] = rows[key]
-                    failed += 1
+            jc = False if jfail or (h.reason == "terminal" and self.certify) else None
+            vinv = False
+            if jc is None:
+                block, nb = self.blocks(drop_axes)
+                opt = self.optimum()
+                jc, vinv = _values_invariant(self.ck, block, nb, opt["J"], opt["Q"], self.options.atol, self.rtol)
+            self.jconst[drop_axes] = jc
+            return SearchCandidate(self.names(drop_axes), self.names(self.keep_axes(drop_axes)),
+                                   self._n_reduced(drop_axes), False, h.reason, h.statistic, h.p_value,
+                                   h.worst_pair, h.worst_control, vinv, how="inherited from " + ",".join(h.dropped))
+        return None
+
+    def _joined(self, drop_axes, subsets, jfail) -> SearchCandidate | None:
+        """Exact mode, whole grid: the join of two exact coordinate bisimulations is one (exact zeros only)."""
+        if not (self.mode == "exact" and self.product and subsets):
+            return None
+        for k, a in enumerate(drop_axes):
+            r, one = self.rows.get(drop_axes[:k] + drop_axes[k + 1:]), self.rows.get((a,))
+            if r is not None and one is not None and r.invariant and one.invariant \
+                    and r.statistic == 0.0 and one.statistic == 0.0:
+                self.jconst[drop_axes] = not jfail
+                return SearchCandidate(self.names(drop_axes), self.names(self.keep_axes(drop_axes)),
+                                       self._n_reduced(drop_axes), True, "", 0.0, None, None, -1,
+                                       False if jfail else None,
+                                       how=f"join of {','.join(r.dropped)} and {self.model.coordinate_names[a]}")
+        return None
+
+    def _checked(self, drop_axes, jfail) -> SearchCandidate:
+        """The invariance check on the model, and (exact mode) the Eq. 6 conditions on ``J*`` when it fails."""
+        o = self.options
+        block, nb = self.blocks(drop_axes)
+        if self.mode == "exact":
+            res = self.ck.exact(self.keep_axes(drop_axes), block, nb, atol=o.atol, screen=True)
+        else:
+            # a cost difference rejects here, but the loss test judges such a candidate (transitions tested then)
+            res = self.ck.statistical(block, nb, alpha=o.alpha, atol=o.atol, rng=self.rng)
+        if self.mode == "statistical":
+            jc, vinv = bool(res["invariant"]), None
+        elif jfail:
+            jc, vinv = False, False
+        elif res["invariant"]:
+            jc, vinv = True, None          # not needed: eligible for verification anyway
+        elif res["reason"] == "terminal" and self.certify:
+            jc, vinv = False, False        # J* = 0 at the terminal member, >= the least cost > 0 at the other
+        else:
+            opt = self.optimum()
+            jc, vinv = _values_invariant(self.ck, block, nb, opt["J"], opt["Q"], o.atol, self.rtol)
+        self.jconst[drop_axes] = jc
+        return SearchCandidate(self.names(drop_axes), self.names(self.keep_axes(drop_axes)), nb,
+                               bool(res["invariant"]), res["reason"], float(res["statistic"]), res["p_value"],
+                               res["worst_pair"], int(res["worst_control"]), vinv, how="checked")
+
+    # ------------------------------------------------------------------ verification
+    def order(self, key):
+        return (self.rows[key].n_states_reduced, -len(key), key)
+
+    def eligible(self) -> list[tuple[int, ...]]:
+        """Candidates to verify, smallest reduced model first."""
+        stat = self.mode == "statistical"
+        keys = [k for k, c in self.rows.items() if c.invariant or (not stat and c.values_invariant)
+                or (stat and c.reason == "cost")]
+        return sorted(keys, key=self.order)
+
+    def verify(self):
+        """Verify eligible candidates in order; the chosen ``(key, reduction, solution, verified)`` or ``None``."""
+        chosen, failed = None, 0
+        # dropping a coordinate that takes one value among the states changes no block: candidates that differ
+        # only in such coordinates share their tests (and count once as a failure)
+        single_valued = {a for a in range(self.d) if np.unique(self.ck.index[:, a]).size == 1}
+        shared: dict[tuple[int, ...], tuple[int, ...]] = {}
+        for key in self.eligible():
+            if chosen is None and failed >= _MAX_FAILED_VERIFICATIONS and not self.options.verify_all:
+                break
+            self.blocks(key)
+            if self.mode == "statistical":
+                core = tuple(a for a in key if a not in single_valued)
+                if core in shared:
+                    self._copy_tests(key, shared[core])
                     continue
-            part = _partition_from(model, key, *blocks_of[key])
-            t = run_loss_test(model, part, loss_test, optimum()["J"])
-            tests[key] = t
-            rows[key] = _with(c, verified=bool(t), loss=t.loss, loss_bound=t.bound, loss_p=t.p_value)
-            seen_core[core] = rows[key]
-            if t and chosen is None:
-                red = _reduce(model, part)
-                chosen = (key, red, solve(red.model), True)
-                if not verify_all:
+                shared[core] = key
+                ok, result = self._verify_statistical(key)
+            else:
+                ok, result = self._verify_exact(key)
+            if ok and chosen is None:
+                chosen = result
+                if not self.options.verify_all:
                     break
-            elif not t:
+            elif not ok:
                 failed += 1
-            continue
-        exact_rows = mode == "exact" and c.invariant and c.statistic == 0.0
-        keep_axes = [a for a in range(d) if a not in key]
-        first = ck._some_member(blocks_of[key][0], blocks_of[key][1].size, keep_axes) if exact_rows else None
-        red = _reduce(model, _partition_from(model, key, *blocks_of[key]),
-                      first=None if first is None else _first_of_blocks(first, blocks_of[key][0]))
+        return chosen
+
+    def _copy_tests(self, key, like) -> None:
+        """Row ``key`` takes the tests of ``like`` (the same blocks)."""
+        h = self.rows[like]
+        self.rows[key] = _with(self.rows[key], reason=h.reason, statistic=h.statistic, p_value=h.p_value,
+                               worst_pair=h.worst_pair, worst_control=h.worst_control, verified=h.verified,
+                               loss=h.loss, loss_bound=h.loss_bound, loss_p=h.loss_p,
+                               how=f"as {','.join(h.dropped) or '-'} (single-valued coordinates aside)")
+        if like in self.tests:
+            self.tests[key] = self.tests[like]
+
+    def _verify_statistical(self, key):
+        """The bootstrap loss test (after the transitions' test when a cost difference made the row fail)."""
+        from planner.solvers import solve
+
+        c, o = self.rows[key], self.options
+        if c.reason == "cost":
+            block, nb = self.blocks(key)
+            res = self.ck.statistical(block, nb, alpha=o.alpha, atol=o.atol, rng=self.rng, check_cost=False)
+            if not res["invariant"]:
+                self.rows[key] = _with(c, reason="cost, " + res["reason"], statistic=float(res["statistic"]),
+                                       p_value=res["p_value"], worst_pair=res["worst_pair"],
+                                       worst_control=int(res["worst_control"]), verified=False)
+                return False, None
+        part = _partition_from(self.model, key, *self.blocks_of[key])
+        t = run_loss_test(self.model, part, self.loss_options, self.optimum()["J"])
+        self.tests[key] = t
+        self.rows[key] = _with(c, verified=bool(t), loss=t.loss, loss_bound=t.bound, loss_p=t.p_value)
+        if not t:
+            return False, None
+        red = _reduce(self.model, part)
+        return True, (key, red, solve(red.model), True)
+
+    def _verify_exact(self, key):
+        """Solve the quotient, lift its policy, certify it (Bellman) or evaluate it on the full model."""
+        from planner.solvers import solve
+
+        c, model, o = self.rows[key], self.model, self.options
+        block, cells = self.blocks_of[key]
+        exact_rows = c.invariant and c.statistic == 0.0
+        first = self.ck._some_member(block, cells.size, self.keep_axes(key)) if exact_rows else None
+        red = _reduce(model, _partition_from(model, key, block, cells),
+                      first=None if first is None else _first_of_blocks(first, block))
         sol = solve(red.model)
         lifted = red.lift_policy(sol.policy)
-        ver = _certify(model, red.lift_values(sol.J), lifted, atol) if certify else None
+        ver = _certify(model, red.lift_values(sol.J), lifted, o.atol) if self.certify else None
         if ver is None or not ver:
-            ver = verify_policy(model, lifted, optimum()["J"], atol=atol, rtol=rtol)
-        rows[key] = _with(rows[key], verified=bool(ver), max_gap=float(ver.max_abs_diff))
-        # statistical mode: the test decides; an accepted candidate whose lifted policy reaches the goal
-        # wherever J* is finite is taken even when it misses the noisy full model's J* by more than verify_rtol
-        proper = bool(np.array_equal(np.isfinite(ver.J_policy), np.isfinite(ver.J_star)))
-        if ver and chosen is None:
-            chosen = (key, red, sol, True)
-            if not verify_all:
-                break
-        elif not ver:
-            failed += 1
-            if mode == "statistical" and c.invariant and proper and \
-                    (fallback is None or ver.max_abs_diff < fallback[0]):
-                fallback = (ver.max_abs_diff, (key, red, sol, False))
-    if chosen is None and fallback is not None:
-        chosen = fallback[1]
-    if chosen is None:
-        red = reduce_model(model, drop=())
-        opt = optimum()
-        sol = opt["full"]
-        verified = bool(verify_policy(model, np.asarray(sol.policy), opt["J"], atol=atol, rtol=rtol))
-    else:
-        _, red, sol, verified = chosen
-    J_full = star["J"] if star else red.lift_values(sol.J)
-    chosen_test = tests.get(chosen[0]) if chosen is not None else None
-    cands = tuple(rows[k] for k in sorted(rows, key=order))
-    lifted = red.lift_policy(sol.policy)
-    return SearchReport(red.drop, red.keep, red.model, verified, red, cands, model.n_states, red.model.n_states,
-                        mode, float(alpha), float(atol), np.asarray(sol.J), np.asarray(sol.policy), lifted, J_full,
-                        exhaustive, time.perf_counter() - t0,
-                        {"solve_full": star.get("seconds", 0.0), "candidates": t2 - t1,
-                         "verify": time.perf_counter() - t2, "full_solved": bool(star)}, chosen_test)
+            ver = verify_policy(model, lifted, self.optimum()["J"], atol=o.atol, rtol=self.rtol)
+        self.rows[key] = _with(c, verified=bool(ver), max_gap=float(ver.max_abs_diff))
+        return bool(ver), (key, red, sol, True)
+
+    # ------------------------------------------------------------------ the report
+    def report(self, chosen, t0: float, t1: float) -> SearchReport:
+        model, o = self.model, self.options
+        t2 = time.perf_counter()
+        if chosen is None:
+            red = reduce_model(model, drop=())
+            opt = self.optimum()
+            sol = opt["full"]
+            verified = bool(verify_policy(model, np.asarray(sol.policy), opt["J"], atol=o.atol, rtol=self.rtol))
+        else:
+            _, red, sol, verified = chosen
+        J_full = self.star["J"] if self.star else red.lift_values(sol.J)
+        cands = tuple(self.rows[k] for k in sorted(self.rows, key=self.order))
+        return SearchReport(red.drop, red.keep, red.model, verified, red, cands, model.n_states, red.model.n_states,
+                            self.mode, float(o.alpha), float(o.atol), np.asarray(sol.J), np.asarray(sol.policy),
+                            red.lift_policy(sol.policy), J_full, self.exhaustive, t2 - t0,
+                            {"solve_full": self.star.get("seconds", 0.0), "candidates": t1 - t0,
+                             "verify": t2 - t1, "full_solved": bool(self.star)},
+                            self.tests.get(chosen[0]) if chosen is not None else None)
 
 
 def _certify(model: TransitionModel, J_l: np.ndarray, mu_l: np.ndarray, atol: float) -> Verification | None:
@@ -589,7 +675,7 @@ def _first_of_blocks(first_of_state: np.ndarray, block: np.ndarray) -> np.ndarra
     return out
 
 
-def _with(c: Candidate, **changes) -> Candidate:
+def _with(c: SearchCandidate, **changes) -> SearchCandidate:
     d = asdict(c)
     d.update(changes)
-    return Candidate(**d)
+    return SearchCandidate(**d)

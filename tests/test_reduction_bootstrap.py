@@ -172,3 +172,59 @@ def test_cli_prints_the_bound(tmp_path, capsys):
     d = json.loads(capsys.readouterr().out)
     assert d["loss_test"] is None or {"loss", "bound", "p_value"} <= set(d["loss_test"])
     assert main(["reduce", str(path), "--n-boot", "3"]) != 0
+
+
+# ----------------------------------------------------------------- issue 15: one Eq. 6, options, unique names
+def test_one_eq6_for_reduction_learning_and_figures():
+    from planner.figures import cost_distribution
+    from planner.learning.projection import blocks_for, eq6
+    from reduction import project_blocks, project_values
+
+    m = grid_maze((3, 4), irrelevant=(2, 3), seed=1)
+    rng = np.random.default_rng(0)
+    J = rng.integers(0, 4, size=m.n_states).astype(float)   # many ties: the tie rule matters
+    mu = rng.integers(0, m.n_actions, size=m.n_states)
+    pv = project_values(m, J, mu, keep=("x0", "z1"))
+    J_l, mu_l, arg_l = eq6(J, mu, blocks_for(m, ("x0", "z1")))
+    np.testing.assert_array_equal(J_l[np.isfinite(J_l)], pv.J)
+    np.testing.assert_array_equal(mu_l[arg_l >= 0], pv.policy)
+    np.testing.assert_array_equal(arg_l[arg_l >= 0], pv.argmin)
+    d = cost_distribution(m, J, ("z1", "x0"))
+    np.testing.assert_array_equal(d.J.T.ravel()[np.isfinite(d.J.T.ravel())], pv.J)
+    # empty blocks: inf / -1 / -1
+    Jr, mr, ar = project_blocks(np.array([3.0, 1.0]), np.array([0, 1]), np.array([2, 2]), 4)
+    np.testing.assert_array_equal(Jr, [np.inf, np.inf, 1.0, np.inf])
+    assert mr.tolist() == [-1, -1, 1, -1] and ar.tolist() == [-1, -1, 1, -1]
+
+
+def test_search_options_object():
+    from reduction import SearchOptions
+
+    maze = grid_maze((3, 3), irrelevant=(2,), seed=0)
+    a = search(maze)
+    b = search(maze, SearchOptions(mode="exact", certificate=False))
+    c = search(maze, SearchOptions(certificate=False), mode="exact")
+    assert a.dropped == b.dropped == c.dropped == ("z0",)
+    with pytest.raises(ReductionError, match="mode"):
+        SearchOptions(mode="fast")
+    with pytest.raises(ReductionError, match="max_exhaustive"):
+        SearchOptions(max_exhaustive=-1)
+    with pytest.raises(ReductionError, match="SearchOptions"):
+        search(maze, {"mode": "exact"})
+
+
+def test_public_names_unique_and_functions_short():
+    import ast
+    import importlib
+    import pathlib
+
+    import reduction
+
+    root = pathlib.Path(reduction.__file__).parent
+    for f in root.glob("*.py"):
+        tree = ast.parse(f.read_text())
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                assert node.end_lineno - node.lineno < 100, (f.name, node.name)
+    planner_learning = importlib.import_module("planner.learning")
+    assert not set(reduction.__all__) & set(planner_learning.__all__)

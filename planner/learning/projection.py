@@ -6,9 +6,10 @@ smallest cost-to-go and copies its cost and action:
 
 .. math::  i^\ast = \arg\min_{i \in b} J(i), \quad J_b = J(i^\ast), \quad \mu_b = \mu(i^\ast).
 
-Ties go to the member with the smallest state index. :mod:`reduction` has the
-general implementation (``reduction.project_values``); this one exists for the
-inside of learning loops, where it runs after every episode.
+Ties go to the member with the smallest state index. The computation is
+:func:`reduction.project_blocks` (the one Eq. 6); this module keeps the blocks
+of a kept set precomputed for the learning loops, where it runs after every
+episode.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np
 
 from models.transition import TransitionModel
 from planner.learning.env import block_index
+from reduction.project import project_blocks
 
 __all__ = ["Blocks", "blocks_for", "eq6", "all_subsets"]
 
@@ -86,21 +88,7 @@ def eq6(J: np.ndarray, policy: np.ndarray, blocks: Blocks) -> tuple[np.ndarray, 
     argmin : int array (n_blocks,)
         The chosen member state; ``-1`` at unoccupied blocks.
     """
-    J = np.asarray(J, dtype=float)
-    Jo = J[blocks.order]
-    # Within each block: smallest J first, then smallest state index (order is already index-sorted).
-    mins = np.minimum.reduceat(Jo, blocks.starts)
-    rank = np.repeat(mins, np.diff(np.r_[blocks.starts, J.size]))
-    hit = np.flatnonzero(Jo == rank)
-    first = hit[np.r_[True, blocks.block[blocks.order][hit[1:]] != blocks.block[blocks.order][hit[:-1]]]]
-    arg = blocks.order[first]
-    J_red = np.full(blocks.n_blocks, np.inf)
-    pol = np.full(blocks.n_blocks, -1, dtype=np.int64)
-    am = np.full(blocks.n_blocks, -1, dtype=np.int64)
-    J_red[blocks.occupied] = J[arg]
-    pol[blocks.occupied] = np.asarray(policy)[arg]
-    am[blocks.occupied] = arg
-    return J_red, pol, am
+    return project_blocks(J, policy, blocks.block, blocks.n_blocks)
 
 
 def all_subsets(names: Sequence[str]) -> list[tuple[str, ...]]:
