@@ -467,6 +467,7 @@ def extract(
         a hint for the chunk size.
     shard_dir : path, optional
         Write each finished chunk there as it arrives (with a manifest and a lock); needed for ``resume``.
+        The shards stay after success: :func:`remove_shards` deletes them once the model is saved.
     resume : bool
         Take over the shards of the same run in ``shard_dir`` and sample only what is missing.
     progress : bool
