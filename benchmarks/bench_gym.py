@@ -8,7 +8,7 @@
    ``planner.learning.gym_env.GymEnv``, the same macro step) on the same grid and on a coarser one
    (23 x 23), given 10x the frames the default plan used. Tuned fairly: a sweep of the learning rate
    and exploration (Q0 = 0, optimistic for costs; no discount) at a quarter of the budget, the best
-   setting per grid then run to the whole budget. Its greedy policy is evaluated like the plan's
+   setting per grid then run to the whole budget (learning rate 0.1, 0.5, 0.9 x epsilon 0, 0.05). Its greedy policy is evaluated like the plan's
    (100 episodes, seeds 0..99) at checkpoints; a run of E episodes is the prefix of a longer run with
    the same seed, so the checkpoints are separate runs of a growing episode count.
 3. **The reducer** (``stmplan reduce``) on the default MountainCar model: what it keeps and why.
@@ -90,7 +90,7 @@ def q_curve(system: GymSystem, opts: QLearningOptions, budget: int, seed: int, e
 def q_sweep(system: GymSystem, budget: int, seed: int, episodes: int, quick: bool) -> list[dict]:
     """Final mean return of each setting after ``budget`` frames (the episode count from a pilot run)."""
     out = []
-    grid = [(0.1, 0.0), (0.5, 0.0), (0.1, 0.05), (0.5, 0.05)] if not quick else [(0.5, 0.0), (0.1, 0.05)]
+    grid = [(g, e) for e in (0.0, 0.05) for g in (0.1, 0.5, 0.9)] if not quick else [(0.5, 0.0), (0.1, 0.05)]
     for gamma, eps in grid:
         opts = QLearningOptions(gamma=gamma, alpha=1.0, q0=0.0, epsilon=eps)
         pts = q_curve(system, opts, budget, seed, episodes, first=max(25, budget // 2000))
@@ -229,11 +229,11 @@ def main(argv=None) -> int:
     if "acrobot" not in args.skip:
         ac_cfg = load_config("Acrobot-v1")
         ac_eps = 10 if args.quick else 50
-        grids = ((6, 6, 6, 6),) if args.quick else ((8, 8, 8, 8), (10, 10, 10, 10), (12, 12, 12, 12))
+        grids = ((6, 6, 6, 6),) if args.quick else ((8, 8, 8, 8), (10, 10, 10, 10), (12, 12, 12, 12), (14, 14, 14, 14))
         pts = []
         for bins in grids:
             system = GymSystem(_with_bins(ac_cfg, bins))
-            for k in ((1,) if args.quick else (1, 2)):
+            for k in ((1,) if args.quick else (2, 4)):
                 pts.append(plan_point(system, k, 0, ac_eps, workers=2))
         times = {}
         if not args.quick:
