@@ -484,3 +484,20 @@ def test_io_and_transition_do_not_import_each_other():
     assert graph.find_shortest_chain(importer="models.transition", imported="models.io") is None
     assert graph.find_shortest_chain(importer="models._format", imported="models.transition") is None
     assert graph.find_shortest_chain(importer="models.io", imported="models.transition") is not None
+
+
+def test_huge_sizes_agreed_by_header_and_member_are_refused_before_allocating(tmp_path):
+    """The JSON header and cells.npy agree on 1e9 states, but the zip holds a few bytes: refused, nothing allocated."""
+    import io as _io
+
+    h, a = changed_header(n_states=10**9)
+    path = tmp_path / "huge.npz"
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr("header.npy", _npy(np.frombuffer(json.dumps(h).encode(), np.uint8)))
+        head = _io.BytesIO()
+        np.lib.format.write_array_header_1_0(head, {"descr": "<i8", "fortran_order": False, "shape": (10**9,)})
+        zf.writestr("cells.npy", head.getvalue() + bytes(64))
+        for name, arr in a.items():
+            if name not in ("header", "cells"):
+                zf.writestr(f"{name}.npy", _npy(arr))
+    _load_bounded(path, r"'cells' is truncated \(the zip declares 64 of 8000000000 bytes\)", max_mib=8)
