@@ -29,18 +29,18 @@ def _chromium() -> str:
     pytest.skip("chromium is not installed (Debian: apt-get install -y chromium); CI requires it")
 
 
-def _screenshot(chromium: str, page, png, budget_ms: int, profile) -> np.ndarray:
-    """The page after ``budget_ms`` of virtual time, as an (h, w, 3) uint8 array."""
+def _screenshot(chromium: str, page, png, budget_ms: int, profile) -> tuple[np.ndarray, str]:
+    """The page after ``budget_ms`` of virtual time: ``(picture (h, w, 3) uint8, the DOM then)``."""
     import matplotlib.image as mpimg
 
     profile.mkdir()
     cmd = [chromium, "--headless=new", "--no-sandbox", "--enable-unsafe-swiftshader", "--use-angle=swiftshader",
            f"--window-size={WINDOW[0]},{WINDOW[1]}", f"--virtual-time-budget={budget_ms}",
            "--disable-background-networking", "--disable-component-update", "--disable-sync", "--no-first-run",
-           f"--user-data-dir={profile}", f"--screenshot={png}", page.resolve().as_uri()]
+           f"--user-data-dir={profile}", "--dump-dom", f"--screenshot={png}", page.resolve().as_uri()]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=180)
     assert png.exists(), f"chromium wrote no screenshot (exit {run.returncode}): {run.stderr[-2000:]}"
-    return (mpimg.imread(png)[..., :3] * 255).round().astype(np.uint8)
+    return (mpimg.imread(png)[..., :3] * 255).round().astype(np.uint8), run.stdout
 
 
 def _arm_mask(img: np.ndarray) -> np.ndarray:
@@ -80,8 +80,13 @@ def test_page_plays_in_chromium(chromium, k1_model, tmp_path, capsys):
     assert not list(tmp_path.glob(".fig8.html.*"))  # the atomic write left no temporary file
 
     # t = 0.5 s: planned step 0 -> 1 at the start cell; t = 3.3 s: planned step 3 at the slot mouth
-    early = _screenshot(chromium, page, tmp_path / "early.png", 500, tmp_path / "profile1")
-    late = _screenshot(chromium, page, tmp_path / "late.png", 3300, tmp_path / "profile2")
+    early, _ = _screenshot(chromium, page, tmp_path / "early.png", 500, tmp_path / "profile1")
+    late, dom = _screenshot(chromium, page, tmp_path / "late.png", 3300, tmp_path / "profile2")
+    # Meshcat's own timeline is there to pause, scrub and replay; the legend is shown
+    for control in ('class="title">Animations<', '"property-name">play<', '"property-name">time<',
+                    '"property-name">reset<'):
+        assert control in dom, control
+    assert 'id="stmplan-legend"' in dom and "5 planned steps" in dom
     assert early.shape[:2] == (WINDOW[1], WINDOW[0])
     assert max(ARM_RGB) == ARM_RGB[0] and min(ARM_RGB) == ARM_RGB[2]  # the masks below assume an orange arm
     arm_early, arm_late = _arm_mask(early), _arm_mask(late)
