@@ -238,6 +238,15 @@ def test_tiny_config_extract_solve_evaluate_through_the_cli(tiny_config, tmp_pat
     assert "mean_return:" in text and "success_rate:" in text
 
 
+def test_explicit_samples_override_the_config_and_env_id_is_required(tiny_config, tmp_path):
+    out = tmp_path / "k1.npz"
+    assert main(["extract", "gym", "MountainCar-v0", "--config", str(tiny_config), "-o", str(out), "--samples", "1",
+                 "--workers", "1", "--no-progress"]) == 0
+    model = load_model(out)
+    assert model.meta["samples"] == 1 and model.is_deterministic
+    assert_one_line_error(run_cli("extract", "gym", "-o", str(tmp_path / "y.npz")), "ENV_ID")
+
+
 def test_evaluate_runs_the_policy_it_is_given(tiny_system):
     model = _tiny_model(tiny_system)
     left = np.where(model.terminal, -1, 0)
