@@ -67,7 +67,7 @@ def closed_loop(system: GymSystem, policy_cell: np.ndarray, *, episodes: int, se
     if int(episodes) < 1:
         raise ModelError(f"episodes must be >= 1, got {episodes}")
     env = make_env(system.config.env_id)
-    actions = system._env_actions
+    actions = system.env_actions
     cap = system.config.max_frames
     out = []
     try:

@@ -277,6 +277,11 @@ class GymSystem(System):
         frames = sum(int(r["record"]["frames"]) for r in records)
         return {"frames": frames, "terminated_samples": sum(bool(r["record"]["terminated"]) for r in records)}
 
+    @property
+    def env_actions(self) -> list:
+        """The env action of each control (an int, or a float array for a ``Box`` space)."""
+        return list(self._env_actions)
+
     def cell_of(self, env_state) -> int:
         """Flat cell of a (not terminated) env state."""
         return self.discretise((env_state, False)).cell

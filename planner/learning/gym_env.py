@@ -57,7 +57,7 @@ class GymEnv:
         self.n_observations = system.grid.n_cells
         self.n_actions = len(system.actions)
         self.frames = 0
-        self._actions = system._env_actions
+        self._actions = system.env_actions
         self._cap = system.config.max_frames if self.macro else 1
         self._cell = -1
 
