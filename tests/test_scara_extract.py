@@ -371,3 +371,56 @@ def test_the_file_is_the_one_the_scara_extractor_always_wrote(small_reference, c
         pytest.skip(f"digests pinned with drake {PINNED_DRAKE}, this is {small_reference.meta['drake_version']}")
     assert _digest(small_reference) == PINNED["small"]
     assert _digest(closure_reference) == PINNED["closure"]
+
+
+def test_kill_9_of_the_extractor_leaves_no_drake_worker_behind(tmp_path):
+    """Issue 10, finding 3: the process-pool workers (each holding a Drake plant) outlived a killed extractor."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    cfg = save_config(ScaraConfig(grid=GridConfig(nalpha=1, alpha0_deg=90.0, starts=((4, 2),))), tmp_path / "c.toml")
+    shards = tmp_path / "m.npz.shards"
+    p = subprocess.Popen([sys.executable, "-m", "planner.cli", "extract", "scara", "-o", str(tmp_path / "m.npz"),
+                          "--config", str(cfg), "--samples", "3", "--workers", "2", "--chunk-size", "8",
+                          "--no-progress"], cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+    def children():
+        out = []
+        for d in Path("/proc").iterdir():
+            try:
+                if d.name.isdigit() and int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == p.pid:
+                    out.append(int(d.name))
+            except OSError:
+                pass
+        return out
+
+    def alive(pid):
+        try:
+            return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] not in ("Z", "X")
+        except OSError:
+            return False
+
+    try:
+        t0 = time.monotonic()
+        while len(list(shards.glob("shard-*.json"))) < 3 and p.poll() is None and time.monotonic() - t0 < 120:
+            time.sleep(0.05)
+        assert p.poll() is None, "the run ended before it could be killed"
+        workers = children()
+        assert len(workers) >= 2
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(timeout=10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    t0 = time.monotonic()
+    while any(alive(w) for w in workers) and time.monotonic() - t0 < 5:
+        time.sleep(0.05)
+    left = [w for w in workers if alive(w)]
+    for w in left:  # do not leave this test's orphans behind on failure
+        os.kill(w, signal.SIGKILL)
+    assert left == [], f"workers {left} outlived the extractor"
+    assert not (tmp_path / "m.npz").exists() and len(list(shards.glob("shard-*.json"))) >= 3
