@@ -269,15 +269,13 @@ if HAVE_NUMBA:
 
     @_nb.njit(cache=True)
     def _episode(Q, st, succ_ptr, succ_idx, succ_cdf, cost, terminal, starts, obs_of_state, obs_terminal,
-                 gamma, alpha, epsilon, max_steps, ties, all_on):
+                 gamma, alpha, epsilon, max_steps, ties):
         n_actions = Q.shape[1]
         i = starts[_below(st, starts.shape[0])]
         steps = 0
         while (not terminal[i]) and steps < max_steps:
             o = obs_of_state[i]
-            if not all_on:
-                u = _masked_act(Q, st, o, succ_ptr, i, n_actions, epsilon, ties)
-            elif _uniform(st) < epsilon:
+            if _uniform(st) < epsilon:
                 u = _below(st, n_actions)
             else:
                 best = Q[o, 0]
@@ -304,14 +302,42 @@ if HAVE_NUMBA:
             oj = obs_of_state[j]
             target = cost[i, u]
             if not (terminal[j] or obs_terminal[oj]):
-                if all_on:
-                    m = Q[oj, 0]
-                    for a in range(1, n_actions):
-                        if Q[oj, a] < m:
-                            m = Q[oj, a]
-                else:
-                    m = _masked_min(Q, oj, succ_ptr, j, n_actions)
+                m = Q[oj, 0]
+                for a in range(1, n_actions):
+                    if Q[oj, a] < m:
+                        m = Q[oj, a]
                 target += alpha * m
+            if not obs_terminal[o]:
+                Q[o, u] = (1.0 - gamma) * Q[o, u] + gamma * target
+            i = j
+            steps += 1
+        return steps, not terminal[i]
+
+    @_nb.njit(cache=True)
+    def _episode_masked(Q, st, succ_ptr, succ_idx, succ_cdf, cost, terminal, starts, obs_of_state, obs_terminal,
+                        gamma, alpha, epsilon, max_steps, ties):
+        # _episode for models with disabled actions (empty rows); kept apart so that _episode stays as fast
+        n_actions = Q.shape[1]
+        i = starts[_below(st, starts.shape[0])]
+        steps = 0
+        while (not terminal[i]) and steps < max_steps:
+            o = obs_of_state[i]
+            u = _masked_act(Q, st, o, succ_ptr, i, n_actions, epsilon, ties)
+            r = i * n_actions + u
+            lo = succ_ptr[r]
+            hi = succ_ptr[r + 1]
+            if hi - lo == 1:
+                j = succ_idx[lo]
+            else:
+                x = _uniform(st)
+                k = lo
+                while k < hi - 1 and succ_cdf[k] <= x:
+                    k += 1
+                j = succ_idx[k]
+            oj = obs_of_state[j]
+            target = cost[i, u]
+            if not (terminal[j] or obs_terminal[oj]):
+                target += alpha * _masked_min(Q, oj, succ_ptr, j, n_actions)
             if not obs_terminal[o]:
                 Q[o, u] = (1.0 - gamma) * Q[o, u] + gamma * target
             i = j
@@ -353,8 +379,12 @@ if HAVE_NUMBA:
         steps = 0
         trunc = 0
         for _ in range(n_episodes):
-            s, t = _episode(Q, st, succ_ptr, succ_idx, succ_cdf, cost, terminal, starts, obs_of_state, obs_terminal,
-                            gamma, alpha, epsilon, max_steps, ties, all_on)
+            if all_on:
+                s, t = _episode(Q, st, succ_ptr, succ_idx, succ_cdf, cost, terminal, starts, obs_of_state,
+                                obs_terminal, gamma, alpha, epsilon, max_steps, ties)
+            else:
+                s, t = _episode_masked(Q, st, succ_ptr, succ_idx, succ_cdf, cost, terminal, starts, obs_of_state,
+                                       obs_terminal, gamma, alpha, epsilon, max_steps, ties)
             steps += s
             trunc += t
         return steps, trunc
@@ -382,8 +412,12 @@ if HAVE_NUMBA:
         trunc = 0
         ep = 0
         while ep < max_episodes:
-            s, t = _episode(Q, st, succ_ptr, succ_idx, succ_cdf, cost, terminal, starts, obs_of_state, obs_terminal,
-                            gamma, alpha, epsilon, max_steps, ties, all_on)
+            if all_on:
+                s, t = _episode(Q, st, succ_ptr, succ_idx, succ_cdf, cost, terminal, starts, obs_of_state,
+                                obs_terminal, gamma, alpha, epsilon, max_steps, ties)
+            else:
+                s, t = _episode_masked(Q, st, succ_ptr, succ_idx, succ_cdf, cost, terminal, starts, obs_of_state,
+                                       obs_terminal, gamma, alpha, epsilon, max_steps, ties)
             ep += 1
             total_steps += s
             trunc += t
