@@ -192,9 +192,9 @@ def test_seed_determinism(maze):
     assert a.checks != c.checks
 
 
-@pytest.mark.skipif(not K.HAVE_NUMBA, reason="numba not installed: only the Python twin exists")
 @pytest.mark.parametrize("reading", ["derived", "separate"])
 def test_compiled_kernel_equals_python_twin(maze, ref, reading):
+    assert K.HAVE_NUMBA, "numba is a required dependency: the compiled kernel must exist"
     o = QLearningOptions(epsilon=0.3, hold=30)
     kw = {"derived": ("ix", "iy")} if reading == "derived" else {"observe": ("ix", "iy")}
     problem = compile_problem(maze, o, ref=ref, **kw)
@@ -208,9 +208,8 @@ def test_compiled_kernel_equals_python_twin(maze, ref, reading):
 def test_rng_stream_matches():
     st = np.array([42], dtype=np.uint64)
     py = K._PyRng(42)
-    if K.HAVE_NUMBA:
-        got = [K._uniform(st) for _ in range(5)]
-        assert got == [py.uniform() for _ in range(5)]
+    got = [K._uniform(st) for _ in range(5)]  # numba is required: the compiled stream exists
+    assert got == [py.uniform() for _ in range(5)]
     xs = np.array([K._PyRng(s).uniform() for s in range(2000)])
     assert 0.45 < xs.mean() < 0.55 and xs.min() >= 0 and xs.max() < 1
 
