@@ -131,12 +131,10 @@ def scara_figures(planner, out: Path, *, simulator=None, refine: bool = True, na
         ex = run_closed_loop(plan.policy, start, config=config, grid=planner.model.grid, simulator=simulator)
         refined = replay = None
         if refine:
-            try:
-                from planner.plan_refine import refine_plan
+            from planner.plan_refine import refine_plan  # casadi is required: a broken install fails here
 
-                refined, replay = refine_plan(plan, config)
-            except ImportError as exc:  # refinement not installed: the figure is still drawn
-                log(f"      refinement unavailable: {exc}")
+            refined, replay = refine_plan(plan, config)
+            log(f"      {name}: refinement " + ("succeeded" if refined.success else f"failed ({refined.reason})"))
         where = f"({start['x']:.2f}, {start['y']:.2f})"
         status = "reached the goal" if ex.reached else f"stopped ({ex.reason})"
         fig = "Fig. 7" if name == "fig7" else "Fig. 8"
