@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_fig3"]
+__all__ = ["plot_fig3", "plot_ratio_vs_n"]
 
 
 def plot_fig3(result, path, *, title: str | None = None) -> Path:
@@ -83,3 +83,59 @@ def _decade(lo: float, hi: float) -> tuple[float, float]:
         c = np.sqrt(lo * hi)
         lo, hi = max(c / np.sqrt(10), 0.5), c * np.sqrt(10)
     return lo, hi
+
+
+def plot_ratio_vs_n(result, path, *, title: str | None = None, mark: float = 30.0) -> Path:
+    """The SCARA 9-D / 4-D episode ratio against the state ratio ``N`` (:func:`planner.scara_study.scara_n_study`).
+
+    Per reduced reading: the median ratio over the runs (markers, line) and its range (min to max, bars),
+    with the line ratio = ``N`` (the paper's "more than N times") and the paper's "about 30" (dashed).
+
+    Parameters
+    ----------
+    result : ScaraNStudyResult
+    path : str or Path
+        PNG to write (parent folders are created).
+    title : str, optional
+    mark : float
+        The paper's ratio (default 30).
+
+    Returns
+    -------
+    Path
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from planner.figures import _save
+
+    rows = sorted(result.rows, key=lambda r: r["state_ratio"])
+    fig, ax = plt.subplots(figsize=(5.4, 4.4), dpi=120)
+    n = np.array([r["state_ratio"] for r in rows], dtype=float)
+    styles = {"separate": ("tab:blue", "o"), "derived": ("tab:orange", "s")}
+    shift = {"separate": 0.985, "derived": 1.015}
+    for reading in result.settings.get("readings", ("separate",)):
+        st = [r["ratio"].get(reading, {}) for r in rows]
+        ok = np.array([s.get("n", 0) > 0 for s in st])
+        if not ok.any():
+            continue
+        med = np.array([s["median"] for s, k in zip(st, ok) if k])
+        lo = np.array([s["min"] for s, k in zip(st, ok) if k])
+        hi = np.array([s["max"] for s, k in zip(st, ok) if k])
+        color, marker = styles.get(reading, ("0.3", "^"))
+        x = n[ok] * shift.get(reading, 1.0)
+        ax.errorbar(x, med, yerr=np.vstack([med - lo, hi - med]), fmt=marker + "-", color=color, ms=5, lw=1.0,
+                    capsize=3, label=f"median and range, reduced {reading}")
+    xs = np.array([max(1.0, n.min() / 1.3), n.max() * 1.3]) if n.size else np.array([1.0, 10.0])
+    ax.plot(xs, xs, ":", color="0.3", lw=1.0, label="ratio = N")
+    ax.axhline(mark, ls="--", color="0.55", lw=0.9, label=f"paper: about {mark:g}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("state ratio N = states 9-D / cells 4-D")
+    ax.set_ylabel("episodes 9-D / episodes 4-D")
+    levels = ", ".join(str(r["levels"]) for r in rows)
+    ax.set_title(title or f"SCARA Q-learning ratio against N (alpha levels {levels})", fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    return _save(fig, path)

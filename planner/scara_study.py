@@ -21,12 +21,13 @@ Example
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 from models.transition import TransitionModel
 
-__all__ = ["ScaraStudyOptions", "ScaraStudyResult", "scara_study"]
+__all__ = ["ScaraStudyOptions", "ScaraStudyResult", "scara_study", "ScaraNStudyOptions", "ScaraNStudyResult",
+           "scara_n_study"]
 
 
 @dataclass(frozen=True)
@@ -142,3 +143,118 @@ def scara_study(model: TransitionModel, options: ScaraStudyOptions | None = None
     settings = {**asdict(o), "keep": list(o.keep), "n_states_full": model.n_states, "n_states_reduced": n_red}
     return ScaraStudyResult(list(res.episodes_full), list(res.episodes_reduced), dict(res.ratio), model.n_states,
                             n_red, settings, float(res.seconds), res)
+
+
+@dataclass(frozen=True)
+class ScaraNStudyOptions:
+    """Settings of :func:`scara_n_study`: the 9-D / 4-D ratio against the state ratio ``N``.
+
+    Attributes
+    ----------
+    levels : tuple of int
+        Alpha level counts (each one K = 1 model, alpha centred on the nominal 90 deg, 10 deg steps).
+    study : ScaraStudyOptions
+        The paired Q-learning study run at every level count, once per reduced reading
+        (``reduced`` is overridden by ``readings``).
+    readings : tuple of str
+        Reduced readings run (default both, ``("separate", "derived")``).
+    cache_dir : str or None
+        Extraction cache (:func:`planner.cache.cached_extract`; ``None``: its default).
+    workers : int or None
+        Extraction worker processes.
+    """
+
+    levels: tuple[int, ...] = (3, 5, 7, 9, 13)
+    study: ScaraStudyOptions = ScaraStudyOptions()
+    readings: tuple[str, ...] = ("separate", "derived")
+    cache_dir: str | None = None
+    workers: int | None = None
+
+    def __post_init__(self) -> None:
+        from models.errors import ModelError
+
+        if not self.levels:
+            raise ModelError("levels must name at least one alpha level count")
+        for n in self.levels:
+            if isinstance(n, bool) or int(n) != n or n < 1:
+                raise ModelError(f"alpha level counts must be positive integers, got {n!r}")
+        if len(set(self.levels)) != len(self.levels):
+            raise ModelError(f"levels repeats a count: {list(self.levels)}")
+        bad = [r for r in self.readings if r not in ("separate", "derived")]
+        if not self.readings or bad:
+            raise ModelError(f"readings must be 'separate' and/or 'derived', got {list(self.readings)}")
+
+
+@dataclass(frozen=True)
+class ScaraNStudyResult:
+    """Outcome of :func:`scara_n_study`: one row per level count.
+
+    Attributes
+    ----------
+    rows : list of dict
+        ``levels``, ``n_full``, ``n_reduced``, ``state_ratio`` (``n_full / n_reduced``), ``reduction``
+        (the kept coordinates ``stmplan reduce`` finds, verified or not), ``cache``, and ``ratio``:
+        per reduced reading the 9-D / 4-D episode-ratio statistics (``min``, ``median``, ``mean``,
+        ``max``, ``n``) with the episodes per run.
+    settings : dict
+    seconds : float
+    """
+
+    rows: list[dict[str, Any]]
+    settings: dict[str, Any]
+    seconds: float
+
+    def to_json(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return {"rows": [dict(r) for r in self.rows], "settings": dict(self.settings), "seconds": self.seconds}
+
+    def crossing(self, reading: str = "separate", mark: float = 30.0) -> dict[str, Any]:
+        """Where the median ratio first reaches ``mark`` (the paper's "about 30"), or that it does not."""
+        pts = [(r["state_ratio"], r["ratio"][reading]["median"]) for r in self.rows
+               if r["ratio"].get(reading, {}).get("n", 0)]
+        for n_ratio, med in sorted(pts):
+            if med >= mark:
+                return {"reading": reading, "mark": mark, "crosses": True, "state_ratio": n_ratio, "median": med}
+        return {"reading": reading, "mark": mark, "crosses": False,
+                "largest_median": max((m for _, m in pts), default=None)}
+
+
+def scara_n_study(options: ScaraNStudyOptions | None = None) -> ScaraNStudyResult:
+    """The SCARA Q-learning acceleration against the state ratio ``N`` (issue 14).
+
+    For every alpha level count: extract the K = 1 model (cached), check the
+    reduction (:func:`reduction.search`), and run the paired 9-D / 4-D study
+    (:func:`scara_study`) once per reduced reading. The paper's claim to test:
+    learning in the original space needs *more than N times* as many episodes.
+    """
+    import time
+
+    from models.scara.config import ScaraConfig, with_alpha_levels
+    from planner.cache import cached_extract
+    from reduction import search
+
+    o = options or ScaraNStudyOptions()
+    t0 = time.perf_counter()
+    rows = []
+    for n in o.levels:
+        config = with_alpha_levels(ScaraConfig(), int(n))
+        model, path, hit = cached_extract(config, samples=1, seed=o.study.seed, cache_dir=o.cache_dir,
+                                          workers=o.workers)
+        rep = search(model)
+        ratios = {}
+        n_red = None
+        for reading in o.readings:
+            res = scara_study(model, replace(o.study, reduced=reading))
+            n_red = res.n_states_reduced
+            ratios[reading] = {**{k: float(v) if k != "n" else int(v) for k, v in res.ratio.items()},
+                               "episodes_full": list(res.episodes_full),
+                               "episodes_reduced": list(res.episodes_reduced), "seconds": res.seconds}
+        rows.append({"levels": int(n), "alpha_deg": list(config.grid.alpha_values_deg()),
+                     "n_full": int(model.n_states), "n_reduced": int(n_red),
+                     "state_ratio": float(model.n_states) / float(n_red),
+                     "reduction": {"kept": list(rep.kept), "verified": bool(rep.verified),
+                                   "n_states_reduced": int(rep.n_states_reduced), "mode": rep.mode},
+                     "ratio": ratios, "cache": str(path), "cache_hit": bool(hit)})
+    settings = {"levels": [int(n) for n in o.levels], "readings": list(o.readings),
+                "study": {**asdict(o.study), "keep": list(o.study.keep)}, "samples": 1}
+    return ScaraNStudyResult(rows, settings, time.perf_counter() - t0)

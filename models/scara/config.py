@@ -438,6 +438,24 @@ _SECTION_NOTES = {
 }
 
 
+def with_alpha_levels(config: ScaraConfig, levels: int) -> ScaraConfig:
+    """``config`` with ``levels`` alpha bins (step ``dalpha_deg``) centred on ``alpha_nominal_deg``.
+
+    An even count puts the nominal alpha on the lower middle bin. ``with_alpha_levels(ScaraConfig(), 7)`` is the
+    default configuration (60..120 deg).
+
+    Raises
+    ------
+    ConfigError
+        ``levels`` not a positive integer.
+    """
+    if isinstance(levels, bool) or int(levels) != levels or levels < 1:
+        raise ConfigError(f"alpha levels must be a positive integer, got {levels!r}")
+    g = config.grid
+    grid = dataclasses.replace(g, nalpha=int(levels), alpha0_deg=g.alpha_nominal_deg - g.dalpha_deg * ((int(levels) - 1) // 2))
+    return dataclasses.replace(config, grid=grid)
+
+
 def _to_plain(v):
     if isinstance(v, tuple):
         return [_to_plain(x) for x in v]

@@ -4,7 +4,9 @@
 runs paired learners (full against reduced space) and prints the ratio statistics;
 ``stmplan study maze-vi`` counts value-iteration backups to ``J*`` in both spaces;
 ``stmplan study scara --model MODEL --runs 20 --reduced separate --plot scara_study.png`` runs the
-SCARA study of section IV.C (9-D against ``--keep``, default ``x,y,fx,fy``) on an extracted model file.
+SCARA study of section IV.C (9-D against ``--keep``, default ``x,y,fx,fy``) on an extracted model file;
+``stmplan study scara-n --levels 3,5,7,9,13 --runs R --seed S --plot ratio_n.png`` runs it against the state
+ratio ``N`` (one K = 1 model per alpha level count, cached).
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from __future__ import annotations
 import json
 import sys
 
-__all__ = ["register", "run_maze", "run_maze_vi", "run_scara"]
+__all__ = ["register", "run_maze", "run_maze_vi", "run_scara", "run_scara_n"]
 
 
 def register(subparsers) -> None:
@@ -73,6 +75,22 @@ def register(subparsers) -> None:
     s.add_argument("--json", action="store_true", help="print the full result as JSON")
     s.add_argument("--plot", metavar="PATH", default=None, help="write the 9-D vs reduced scatter (PNG) to PATH")
     s.set_defaults(func=run_scara)
+
+    n = sub.add_parser("scara-n", help="the SCARA 9-D / 4-D ratio against the state ratio N (alpha level counts)")
+    n.add_argument("--levels", default="3,5,7,9,13",
+                   help="alpha level counts, comma-separated (default 3,5,7,9,13; 7 is the default model)")
+    n.add_argument("--runs", type=int, default=d.runs, help=f"paired runs per level count and reading (default {d.runs})")
+    n.add_argument("--seed", type=int, default=d.seed, help=f"root seed of extraction and learning (default {d.seed})")
+    n.add_argument("--epsilon", type=float, default=d.epsilon, help=f"exploration probability (default {d.epsilon})")
+    n.add_argument("--readings", default="separate,derived",
+                   help="reduced readings, comma-separated (default separate,derived)")
+    n.add_argument("--max-episodes", type=int, default=d.max_episodes,
+                   help=f"cap on episodes per run (default {d.max_episodes})")
+    n.add_argument("--cache-dir", default=None, help="extraction cache (default: stmplan's cache directory)")
+    n.add_argument("--workers", type=int, default=None, help="worker processes (default: cores)")
+    n.add_argument("--json", action="store_true", help="print the rows as JSON")
+    n.add_argument("--plot", metavar="PATH", default=None, help="write the ratio against N (PNG) to PATH")
+    n.set_defaults(func=run_scara_n)
 
 
 def run_maze(args) -> int:
@@ -194,4 +212,68 @@ def run_maze_vi(args) -> int:
               f"{r['ratio_exact']:>7.2f}")
     print("backups = whole sweeps x live states (planner.solvers.value_iteration, stop_at=J*); exact = in-place "
           "sweeps counted up to the backup that completes J*")
+    return 0
+
+
+def _int_list(text: str, flag: str) -> tuple[int, ...]:
+    try:
+        out = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise ValueError(f"{flag} must be comma-separated integers, got {text!r}") from None
+    if not out:
+        raise ValueError(f"{flag} needs at least one value, got {text!r}")
+    return out
+
+
+def run_scara_n(args) -> int:
+    """Run the ratio-against-N study and print its rows."""
+    from planner.scara_study import ScaraNStudyOptions, ScaraStudyOptions, scara_n_study
+
+    if args.runs < 1:
+        raise ValueError(f"--runs must be >= 1, got {args.runs}")
+    if args.workers is not None and args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
+    readings = tuple(t.strip() for t in args.readings.split(",") if t.strip())
+    study = ScaraStudyOptions(runs=args.runs, seed=args.seed, epsilon=args.epsilon, max_episodes=args.max_episodes,
+                              workers=args.workers)
+    opts = ScaraNStudyOptions(levels=_int_list(args.levels, "--levels"), study=study, readings=readings,
+                              cache_dir=args.cache_dir, workers=args.workers)
+    res = scara_n_study(opts)
+    if args.plot:
+        from planner.figures_learning import plot_ratio_vs_n
+
+        plot_ratio_vs_n(res, args.plot)
+    if args.json:
+        out = res.to_json()
+        out["crossing"] = {r: res.crossing(r) for r in readings}
+        if args.plot:
+            out["plot"] = str(args.plot)
+        json.dump(out, sys.stdout)
+        sys.stdout.write("\n")
+        return 0
+    print(f"scara-n study: alpha levels {list(opts.levels)}, {args.runs} paired runs each, seed {args.seed}, "
+          f"epsilon {args.epsilon}, readings {list(readings)}")
+    head = f"{'levels':>6}  {'n_full':>6}  {'n_red':>5}  {'N':>6}  {'reduce keeps':<14}"
+    print(head + "".join(f"  {r + ' median [min, max] (n)':<34}" for r in readings))
+    for row in res.rows:
+        red = row["reduction"]
+        line = (f"{row['levels']:>6}  {row['n_full']:>6}  {row['n_reduced']:>5}  {row['state_ratio']:>6.2f}  "
+                f"{','.join(red['kept']) + ('' if red['verified'] else ' (unverified)'):<14}")
+        for r in readings:
+            st = row["ratio"][r]
+            cell = (f"{st['median']:.1f} [{st['min']:.1f}, {st['max']:.1f}] ({st['n']})" if st.get("n")
+                    else "no run converged in both")
+            line += f"  {cell:<34}"
+        print(line)
+    for r in readings:
+        c = res.crossing(r)
+        if c["crosses"]:
+            print(f"{r}: the median ratio reaches {c['mark']:g} at N = {c['state_ratio']:.2f} (median {c['median']:.1f})")
+        else:
+            big = c["largest_median"]
+            print(f"{r}: the median ratio never reaches {c['mark']:g}"
+                  + (f" (largest median {big:.1f})" if big is not None else ""))
+    if args.plot:
+        print(f"plot written to {args.plot}")
+    print(f"wall time {res.seconds:.1f} s")
     return 0
