@@ -10,28 +10,7 @@ the built-in ``"scara"``, ``"gym"`` when :mod:`models.gym` is installed, any
 ``importlib.metadata`` entry point in the group ``"stmplan.systems"``, and any import path
 ``"package.module:ClassName"``.
 
-Example
--------
-A one-dimensional walker on ``0..4``: ``+`` and ``-`` move one cell, cell 4 is the goal.
-
->>> import numpy as np
->>> from models.grid import Coordinate, StateGrid
->>> class Line(System):
-...     name = "line"
-...     grid = StateGrid((Coordinate("x", (0.0, 1.0, 2.0, 3.0, 4.0), "m"),))
-...     actions = ("-", "+")
-...     def identity(self): return {"length": 5}
-...     def start_cells(self): return [0]
-...     def is_goal(self, cells): return np.asarray(cells) == 4
-...     def make_simulator(self): return None
-...     def draw_state(self, cell, rng): return float(cell) + (0.0 if rng is None else rng.uniform(-0.5, 0.5))
-...     def step(self, sim, state, action): return state + (1.0 if action == 1 else -1.0), {}
->>> from concurrent.futures import ThreadPoolExecutor
->>> from models.extract import extract
->>> with ThreadPoolExecutor(1) as pool:
-...     model = extract(Line(), executor=pool, progress=False)
->>> model.n_states, int(model.terminal.sum())
-(5, 1)
+The class docstring of :class:`System` has a complete toy example.
 """
 
 from __future__ import annotations
@@ -153,6 +132,29 @@ class System(abc.ABC):
     bin and names the coordinate in ``clipped`` (counted per coordinate in ``meta["clipped"]``);
     a system with another rule (a penalty, a different cell) overrides :meth:`discretise` and/or
     :meth:`cost` - the SCARA charges a penalty when a control would move its reference off the grid.
+
+    Example
+    -------
+    A one-dimensional walker on ``0..4``: ``+`` and ``-`` move one cell, cell 4 is the goal.
+
+    >>> import numpy as np
+    >>> from models.grid import Coordinate, StateGrid
+    >>> class Line(System):
+    ...     name = "line"
+    ...     grid = StateGrid((Coordinate("x", (0.0, 1.0, 2.0, 3.0, 4.0), "m"),))
+    ...     actions = ("-", "+")
+    ...     def identity(self): return {"length": 5}
+    ...     def start_cells(self): return [0]
+    ...     def is_goal(self, cells): return np.asarray(cells) == 4
+    ...     def make_simulator(self): return None
+    ...     def draw_state(self, cell, rng): return float(cell) + (0.0 if rng is None else rng.uniform(-0.5, 0.5))
+    ...     def step(self, sim, state, action): return state + (1.0 if action == 1 else -1.0), {}
+    >>> from concurrent.futures import ThreadPoolExecutor
+    >>> from models.extract import extract
+    >>> with ThreadPoolExecutor(1) as pool:
+    ...     model = extract(Line(), executor=pool, progress=False)
+    >>> model.n_states, int(model.terminal.sum())
+    (5, 1)
     """
 
     #: Registry name, recorded in the manifest and the model's meta.

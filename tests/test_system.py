@@ -237,3 +237,10 @@ def test_the_example_of_docs_systems_runs(tmp_path):
     s = subprocess.run([sys.executable, "-m", "planner.cli", "solve", "cart.npz"], cwd=tmp_path, env=env,
                        capture_output=True, text=True, timeout=120)
     assert s.returncode == 0 and "J: min 0, max 43 over 116 finite states" in s.stdout, s.stderr
+
+
+def test_the_docstring_example_of_the_interface_runs():
+    import doctest
+
+    result = doctest.testmod(msys, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 5 and result.failed == 0
