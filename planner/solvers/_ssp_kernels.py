@@ -486,3 +486,70 @@ def bound_checks(wptr, widx, wdat, wcost, m, L, U, mu):
         if acc - U[s] > up:
             up = acc - U[s]
     return low, up
+
+
+@nb.njit(**_OPTS)
+def band(wptr, widx, m):
+    """Largest ``|j - s|`` over the entries of the work rows (state ``s`` to state ``j``)."""
+    w = 0
+    for q in range(wptr.size - 1):
+        s = q // m
+        for e in range(wptr[q], wptr[q + 1]):
+            d = abs(widx[e] - s)
+            if d > w:
+                w = d
+    return w
+
+
+@nb.njit(**_OPTS)
+def policy_sweeps_ell_blocked(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth):
+    """:func:`policy_sweeps_ell` with ``depth`` sweeps pipelined over blocks of ``block`` states.
+
+    Sweep ``t + 1`` runs one block behind sweep ``t``; with ``block`` at least
+    the band (:func:`band`), every update reads exactly the values a plain
+    Gauss-Seidel sweep would read, so the result is the same, but the rows are
+    read from memory once per ``depth`` sweeps instead of once per sweep.
+    Stops after the group of sweeps in which a sweep's change was <= ``tol``.
+    """
+    k = J.size
+    nblocks = (k + block - 1) // block
+    done = 0
+    last = np.inf
+    ch = np.zeros(depth)
+    while done < n_sweeps:
+        d_t = min(depth, n_sweeps - done)
+        for t in range(d_t):
+            ch[t] = 0.0
+        for step in range(nblocks + d_t - 1):
+            for t in range(d_t):
+                b = step - t
+                if b < 0 or b >= nblocks:
+                    continue
+                lo = b * block
+                hi = min(k, lo + block)
+                c = ch[t]
+                for s in range(lo, hi):
+                    base = s * width
+                    acc = g[s]
+                    acc2 = 0.0  # two chains: half the latency of one long sum
+                    for w in range(0, width - 1, 2):
+                        acc += pdat[base + w] * J[pidx[base + w]]
+                        acc2 += pdat[base + w + 1] * J[pidx[base + w + 1]]
+                    if width % 2:
+                        acc += pdat[base + width - 1] * J[pidx[base + width - 1]]
+                    acc += acc2
+                    d = omega * (acc - J[s])
+                    J[s] += d
+                    d = abs(d)
+                    if d > c:
+                        c = d
+                ch[t] = c
+        done += d_t
+        last = ch[d_t - 1]
+        stop = False
+        for t in range(d_t):
+            if ch[t] <= tol:
+                stop = True
+        if stop:
+            break
+    return done, last

@@ -10,17 +10,20 @@ Steps (all on whole arrays, the loops in :mod:`planner.solvers._ssp_kernels`):
    into that order (ELL layout when the rows have similar lengths), self loops
    solved for, so that every sweep reads memory sequentially and mostly reads
    values already updated in the same sweep.
-3. **Start**: ``J = c_min * hops`` (a lower bound of ``J*``) and a proper policy
-   (per state the action most likely to move one hop closer, per unit cost).
+3. **Start**: ``J = 1.5 * mean cost * hops`` (meant to lie above ``J*``: greedy
+   policies of an underestimate walk into what they underestimate) and a proper
+   policy (per state the action most likely to move one hop closer, per unit cost).
 4. **Rounds**: one Gauss-Seidel Bellman sweep (the improvement: a state switches
-   action only on a strict improvement), then ``eval_sweeps`` SOR sweeps of the
-   current policy's linear system (a quarter of the work of a Bellman sweep
-   with four actions).
-5. **Exact end**: when a Bellman sweep switches no action, the policy's system
-   is swept to machine precision (the change of a sweep within a few ulps of
-   ``J``), then one more Bellman pass must confirm it (no switch, residual
-   below ``tol``); the policy is checked proper by graph search. Otherwise the
-   rounds go on.
+   action only on a strict improvement), then ``eval_sweeps`` Gauss-Seidel sweeps
+   of the current policy's linear system (a quarter of the work of a Bellman
+   sweep with four actions), pipelined so that the rows stream from memory once
+   per 8 sweeps.
+5. **Exact end**: when a Bellman sweep switches no action and changes ``J`` by
+   at most ``1e3 * tol``, the policy's system
+   is swept (over-relaxed) to machine precision -- the change of a sweep within
+   a few ulps of ``max J`` -- and a Bellman pass must confirm the residual is
+   below ``tol``, else the rounds go on; the final policy is checked proper by
+   graph search.
 
 Should the policy end up improper (possible only with zero-cost cycles), the
 exact :func:`~planner.solvers.policy_iteration` answers instead.
@@ -41,6 +44,12 @@ from planner.solvers.result import SolveResult, SolveStats
 __all__ = ["ModifiedPolicyIterationOptions", "modified_policy_iteration"]
 
 _EPS = np.finfo(float).eps
+#: Evaluation sweeps per pass over memory (measured at 1e6 states: 8-16 about 1.4x faster than plain sweeps).
+_PIPELINE_DEPTH = 8
+#: Start ``J = _START_FACTOR * mean positive cost * hops to the terminal set``.
+_START_FACTOR = 1.5
+#: The exact end starts after a Bellman sweep without switches that changed ``J`` by at most this times ``tol``.
+_FINAL_CHANGE = 1e3
 
 
 @dataclass(frozen=True)
@@ -50,10 +59,11 @@ class ModifiedPolicyIterationOptions:
     Attributes
     ----------
     eval_sweeps : int
-        Policy-evaluation sweeps between two Bellman sweeps (default 8).
+        Policy-evaluation (Gauss-Seidel) sweeps after a Bellman sweep that switched actions (default 16).
     omega : float in (0, 2)
-        Over-relaxation of the evaluation sweeps (default 1.2; 1 is Gauss-Seidel).
-        A round whose evaluation grows the change falls back to 1.
+        Over-relaxation of the final evaluation, to machine precision (default 1:
+        Gauss-Seidel; 1.2 measured 1.5x fewer sweeps at 1e5 states but 2x more at
+        1e6 on slip mazes); falls back to 1 as soon as the change of 8 sweeps grows.
     tol : float
         Largest accepted Bellman residual ``max |TJ - J|`` at the end (default 1e-9;
         the machine-precision end usually gives about ``1e-13 * max J``).
@@ -71,8 +81,8 @@ class ModifiedPolicyIterationOptions:
         returned policy ``mu``; ``a`` and ``b`` from the measured residuals.
     """
 
-    eval_sweeps: int = 8
-    omega: float = 1.2
+    eval_sweeps: int = 16
+    omega: float = 1.0
     tol: float = 1e-9
     max_rounds: int = 100_000
     improve_rtol: float = 1e-11
@@ -104,6 +114,8 @@ class _Rows:
         self.K, self.m = K, m
         self.wptr, self.widx, self.wdat, self.wcost, self.wexit = K.work_rows(
             P.indptr, P.indices, P.data, cost, m, allowed, new_id, work, self.width)
+        # Evaluation sweeps pipelined over blocks of at least the band: same result, rows read once per group.
+        self.block = max(int(K.band(self.wptr, self.widx, m)) + 1, 512) if self.width else 0
 
     def bellman(self, J, mu, improve_rtol, prows):
         """One Bellman sweep; returns (change, switches, policy rows) -- ELL rows are updated in place."""
@@ -121,6 +133,9 @@ class _Rows:
 
     def evaluate(self, rows, J, n_sweeps, tol, omega):
         pptr, pidx, pdat, g = rows
+        if self.width and 4 * self.block <= J.size:
+            return self.K.policy_sweeps_ell_blocked(pidx, pdat, g, self.width, J, n_sweeps, tol, omega, self.block,
+                                                    _PIPELINE_DEPTH)
         if self.width:
             return self.K.policy_sweeps_ell(pidx, pdat, g, self.width, J, n_sweeps, tol, omega)
         return self.K.policy_sweeps_csr(pptr, pidx, pdat, g, J, n_sweeps, tol, omega)
@@ -132,38 +147,36 @@ class _Rows:
 def _mpi_loop(rows: _Rows, J: np.ndarray, mu: np.ndarray, opts: ModifiedPolicyIterationOptions):
     """Rounds until a confirmed fixed point; returns (rounds, eval sweeps, converged)."""
     rounds = sweeps = 0
-    omega = float(opts.omega)
+    improve_rtol = float(opts.improve_rtol)
     prows = rows.policy(mu)
     while rounds < int(opts.max_rounds):
-        change, switches, prows = rows.bellman(J, mu, float(opts.improve_rtol), prows)
+        change, switches, prows = rows.bellman(J, mu, improve_rtol, prows)
         rounds += 1
-        if switches or change > 1e3 * float(opts.tol):
+        if switches or change > _FINAL_CHANGE * float(opts.tol):
             if opts.eval_sweeps:
-                done, last = rows.evaluate(prows, J, int(opts.eval_sweeps), 0.0, omega)
-                sweeps += done
-                if omega != 1.0 and not last <= change:  # over-relaxation diverging on this model
-                    omega = 1.0
+                sweeps += rows.evaluate(prows, J, int(opts.eval_sweeps), 0.0, 1.0)[0]
             continue
-        # No switch and a small change: the policy's system to machine precision, then confirm.
+        # No switch, small change: the policy's system to machine precision, then confirm.
         scale = 1.0 + float(np.max(J, initial=0.0))
         tol_eval = 8.0 * _EPS * scale
+        omega = float(opts.omega)
+        previous = np.inf
         stall = 0
-        best = np.inf
         while True:
-            done, last = rows.evaluate(prows, J, 50, tol_eval, omega)
+            done, last = rows.evaluate(prows, J, 8, tol_eval, omega)
             sweeps += done
             if last <= tol_eval:
                 break
-            if last < 0.5 * best:
-                best, stall = last, 0
-            else:
-                stall += 1
+            if last > previous:  # over-relaxation does not contract here, or rounding noise
                 omega = 1.0
-                if stall >= 4:  # rounding noise: as exact as doubles get
+                stall += 1
+                if stall >= 8:  # as exact as doubles get
                     break
-        res, res_mu = rows.check(J, mu)
-        if res <= float(opts.tol) and res <= max(4.0 * res_mu, 64.0 * _EPS * scale):
+            previous = last
+        res, _ = rows.check(J, mu)
+        if res <= float(opts.tol):
             return rounds, sweeps, True
+        improve_rtol = 0.0  # improvements below improve_rtol * (1 + J) still exceed tol: take any
     return rounds, sweeps, False
 
 
@@ -218,8 +231,10 @@ def modified_policy_iteration(model: TransitionModel,
     del new_id
     pos = rows.wcost[np.isfinite(rows.wcost)]
     pos = pos[pos > 0]
-    c_min = float(pos.min()) if pos.size else 0.0
-    Jw = c_min * level[work].astype(float)  # each hop costs at least c_min: a lower bound of J*
+    # Start above J* where possible: greedy policies of an underestimate walk into the states they
+    # underestimate, and every round then climbs slowly (measured: 35 rounds at 1e6 states from
+    # c_min * hops, 26 from 1.5 * mean cost * hops).
+    Jw = _START_FACTOR * (float(pos.mean()) if pos.size else 0.0) * level[work].astype(float)
     muw = mu_all[work]
     rounds, sweeps, converged = _mpi_loop(rows, Jw, muw, opts)
     proper = bool(K.policy_is_proper(*rows.policy(muw), rows.wexit, m, muw)) if work.size else True
