@@ -100,7 +100,7 @@ def test_kill_9_leaves_no_worker_and_resume_gives_the_identical_model(tmp_path):
     out = tmp_path / "m.npz"
     shards = tmp_path / "m.npz.shards"
     args = [SPEC, "-o", str(out), "--size", "6", "--samples", "2", "--seed", "3", "--workers", "2",
-            "--chunk-size", "4", "--delay", "0.02", "--no-progress"]
+            "--chunk-size", "4", "--delay", "0.1", "--no-progress"]  # about 14 s: it is killed long before
     victim = _cli(*args, cwd=tmp_path)
     try:
         _wait_for(lambda: shards.is_dir() and len(list(shards.glob("shard-*.json"))) >= 5, 60, "five shards")
@@ -128,7 +128,7 @@ def test_kill_9_leaves_no_worker_and_resume_gives_the_identical_model(tmp_path):
     done = len(list(shards.glob("shard-*.json")))
     assert done >= 5
     # the dead run holds no lock: resume, identical to the uninterrupted run
-    resumed = _cli(*args, "--resume", cwd=tmp_path)
+    resumed = _cli(*args, "--resume", "--delay", "0", cwd=tmp_path)  # the delay is not part of the run's identity
     stdout, err = resumed.communicate(timeout=120)
     assert resumed.returncode == 0, err
     model = load_model(out)
@@ -306,7 +306,7 @@ def test_the_schedulers_tasks_go_when_the_client_is_killed(tmp_path):
             if client.poll() is None:
                 client.kill()
         _wait_for(lambda: len(scheduler.tasks) == 0, 10, "the scheduler to drop the dead client's tasks")
-        resumed = cli("--resume")
+        resumed = cli("--resume", "--delay", "0")
         _, err = resumed.communicate(timeout=120)
         assert resumed.returncode == 0, err
     _same(reference, load_model(out))
