@@ -1,29 +1,35 @@
 """Exact SSP solve time against the number of states, side by side with Storm, mdptoolbox, networkx, scipy.
 
-Test beds: 2-D grid mazes (``models.maze.grid_maze``, wall density 0.3, seed 0),
-deterministic and with slip 0.1. For each size and kind, one run of:
+Test beds: 2-D braided grid mazes (``models.maze.grid_maze``, wall density 0.3, seed 0), deterministic and
+with each slip of ``--slips`` (default 0.1 0.2 0.3). For each size and kind, one run of:
 
-* ``stmplan solve``   -- ``planner.solvers.solve(model)`` (graph for deterministic, policy iteration for slip),
-  everything from the ``TransitionModel`` on included;
+* ``stmplan solve``   -- ``planner.solvers.solve(model)``: graph search for deterministic mazes, modified
+  policy iteration (compiled sweeps, exact end) for slip mazes; everything from the ``TransitionModel`` on
+  included (the numba kernels are compiled or loaded from their cache once, before any timing);
+* ``stmplan solve sound`` -- the same with ``ModifiedPolicyIterationOptions(sound=True)``: certified
+  ``lower <= J* <= upper``, the relative gap ``max (upper - lower) / (1 + J)`` in the note;
+* ``stmplan policy_iteration`` -- the previous default (SuperLU per evaluation), up to ``--pi-max`` states;
 * ``scipy dijkstra``  -- ``scipy.sparse.csgraph.dijkstra`` alone (multi-source, ``min_only``) on a
   prebuilt reversed CSR graph; building that graph is shown apart;
 * ``networkx``        -- ``networkx.multi_source_dijkstra_path_length`` on a prebuilt reversed ``DiGraph``;
-  the graph build is shown apart;
-* ``storm``           -- stormpy's sparse engine, ``Rmin=? [F "goal"]``: the default (sound) environment
-  and plain value iteration (``MinMaxMethod.VALUE_ITERATION``) at Storm's default precision (1e-6,
-  relative); model building (``SparseMatrixBuilder``, labels, rewards) shown apart;
+* ``storm``           -- stormpy's sparse engine, ``Rmin=? [F "goal"]``: the default environment (sound),
+  and ``MinMaxMethod`` VALUE_ITERATION, TOPOLOGICAL (both at Storm's default precision, 1e-6 relative) and
+  SOUND_VALUE_ITERATION; model building (``SparseMatrixBuilder``, labels, rewards) shown apart;
 * ``mdptoolbox``      -- ``hiive.mdptoolbox.mdp.ValueIteration`` (gamma = 1, reward = -cost, epsilon 1e-6,
   span stopping rule), only up to ``--mdptoolbox-max`` states.
 
-Every row reports the max error ``max |J - J_ref|`` against the exact reference (our graph solve for
-deterministic mazes, our policy iteration for slip mazes, ``inf`` matching ``inf``) and, where it
-applies, the Bellman residual of the returned ``J``.
+Every row reports the max error ``max |J - J_ref|`` against the reference (our graph solve for
+deterministic mazes; for slip mazes our policy iteration where it runs, else our solve) and the Bellman
+residual of the returned ``J``. The column "Storm best / ours" on our rows is the faster of Storm's value
+iteration and topological value iteration divided by our time (the sound row: Storm's sound value
+iteration divided by ours; the deterministic row: scipy's Dijkstra alone divided by ours). "peak mem"
+is the largest resident-set growth during our solve over the model's own arrays (P, cost, terminal).
 
 Usage::
 
-    python benchmarks/bench_ssp.py                 # 1e3, 1e4, 1e5, 1e6 states
-    python benchmarks/bench_ssp.py --quick         # 1e3, 1e4
-    python benchmarks/bench_ssp.py --sizes 1000 100000 --slip-max 100000
+    python benchmarks/bench_ssp.py --sizes 100000 1000000          # the issue-12 targets
+    python benchmarks/bench_ssp.py --quick                         # 1e3, 1e4
+    python benchmarks/bench_ssp.py --sizes 1000 100000 --slips 0.2 --no-storm
 """
 
 from __future__ import annotations
@@ -45,7 +51,15 @@ from scipy.sparse import csgraph  # noqa: E402
 from models.export import to_stormpy  # noqa: E402
 from models.maze import grid_maze  # noqa: E402
 from models.transition import reversed_state_graph  # noqa: E402
-from planner.solvers import ValueIterationOptions, bellman_residual, solve  # noqa: E402
+from planner.solvers import (  # noqa: E402
+    ModifiedPolicyIterationOptions,
+    ValueIterationOptions,
+    bellman_residual,
+    solve,
+)
+
+STORM_METHODS = ((None, "storm default (sound)"), ("VALUE_ITERATION", "storm value iteration"),
+                 ("TOPOLOGICAL", "storm topological"), ("SOUND_VALUE_ITERATION", "storm sound value iteration"))
 
 
 def timed(fn, repeat: int = 1):
@@ -55,6 +69,42 @@ def timed(fn, repeat: int = 1):
         out = fn()
         best = min(best, time.perf_counter() - t)
     return out, best
+
+
+class PeakRSS:
+    """Largest resident-set size growth while the block runs (sampled every 2 ms from /proc/self/statm)."""
+
+    def __enter__(self):
+        import threading
+
+        self.page = os.sysconf("SC_PAGE_SIZE")
+        self.base = self.peak = self._rss()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+        return self
+
+    def _rss(self) -> int:
+        try:
+            with open("/proc/self/statm") as f:
+                return int(f.read().split()[1]) * self.page
+        except OSError:
+            return 0
+
+    def _run(self):
+        while not self._stop.wait(0.002):
+            self.peak = max(self.peak, self._rss())
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, self._rss())
+        self.growth = self.peak - self.base
+
+
+def model_bytes(model) -> int:
+    P = model.P
+    return int(P.data.nbytes + P.indices.nbytes + P.indptr.nbytes + model.cost.nbytes + model.terminal.nbytes)
 
 
 def max_err(J, ref) -> float:
@@ -99,9 +149,17 @@ def storm_solve(mdp, method: str | None):
     env = senv.default(mdp) if method is None else senv.Environment()
     if method is not None:
         env.solver().min_max().method = getattr(senv.MinMaxMethod, method)
+        if method.startswith("SOUND"):
+            env.solver().force_soundness = True
     prop = stormpy.parse_properties('Rmin=? [F "goal"]')[0]
     res, t = timed(lambda: stormpy.model_checking(mdp, prop, environment=env))
     return np.array(res.get_value_vector(), dtype=float), t
+
+
+def have_mdptoolbox() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("hiive") is not None
 
 
 def mdptoolbox_vi(model):
@@ -127,14 +185,30 @@ def rows_for(n_states: int, slip: float, args) -> list[dict]:
     kind = "deterministic" if slip == 0 else f"slip {slip:g}"
     out = []
 
-    def add(tool, seconds, build, J, ref, note=""):
+    def add(tool, seconds, build, J, ref, note="", ours=None, mem=math.nan):
         out.append(dict(kind=kind, n=n, tool=tool, seconds=seconds, build=build, err=max_err(J, ref),
-                        residual=bellman_residual(model, J) if J is not None else math.nan, note=note))
+                        residual=bellman_residual(model, J) if J is not None else math.nan, note=note,
+                        ours=ours, mem=mem))
 
-    res, t_solve = timed(lambda: solve(model), repeat=3 if slip == 0 else 1)
+    with PeakRSS() as mem:
+        res, t_solve = timed(lambda: solve(model), repeat=3 if n <= 100_000 else 1)
+    mem_ratio = mem.growth / model_bytes(model)
     ref = res.J
-    add(f"stmplan solve ({res.method})", t_solve, math.nan, ref, ref,
-        f"{res.stats.iterations} it" if res.method != "graph" else "")
+    if slip > 0 and n <= args.pi_max:
+        pi, t_pi = timed(lambda: solve(model, "policy_iteration"))
+        ref = pi.J
+    add(f"stmplan solve ({res.method})", t_solve, math.nan, res.J, ref,
+        f"{res.stats.iterations} it" if res.method != "graph" else "", ours="solve", mem=mem_ratio)
+    if slip > 0:
+        opts = ModifiedPolicyIterationOptions(sound=True)
+        snd, t = timed(lambda: solve(model, options=opts), repeat=3 if n <= 100_000 else 1)
+        fin = np.isfinite(snd.J)
+        gap = float(np.max((snd.upper[fin] - snd.lower[fin]) / (1.0 + snd.J[fin]), initial=0.0))
+        ok = bool(np.all(snd.lower[fin] <= ref[fin]) and np.all(ref[fin] <= snd.upper[fin]))
+        add("stmplan solve sound (certified bounds)", t, math.nan, snd.J, ref,
+            f"gap {gap:.1e}, brackets ref: {ok}", ours="sound")
+        if n <= args.pi_max:
+            add("stmplan policy_iteration (SuperLU)", t_pi, math.nan, pi.J, ref, f"{pi.stats.iterations} it")
     if slip == 0:
         J, t, tb = scipy_dijkstra(model)
         add("scipy csgraph.dijkstra", t, tb, J, ref)
@@ -147,26 +221,49 @@ def rows_for(n_states: int, slip: float, args) -> list[dict]:
         add("stmplan value_iteration (Jacobi, tol 1e-9)", t, math.nan, r.J, ref, f"{r.stats.iterations} sweeps")
     if not args.no_storm:
         mdp, tb = timed(lambda: to_stormpy(model))
-        for method, name in ((None, "storm default (sound)"), ("VALUE_ITERATION", "storm value iteration")):
+        for method, name in STORM_METHODS:
+            if method == "SOUND_VALUE_ITERATION" and slip == 0:
+                continue
             J, t = storm_solve(mdp, method)
             add(name, t, tb, J, ref)
-    if n <= args.mdptoolbox_max:
+    if n <= args.mdptoolbox_max and have_mdptoolbox():
         J, t, tb, it = mdptoolbox_vi(model)
         add("mdptoolbox-hiive ValueIteration", t, tb, J, ref, f"{it} it")
+    # Ratios on our rows.
+    by_tool = {r["tool"]: r["seconds"] for r in out}
+    storm_best = min((by_tool[k] for k in ("storm value iteration", "storm topological") if k in by_tool),
+                     default=math.nan)
+    for r in out:
+        if r["ours"] == "solve":
+            base = by_tool.get("scipy csgraph.dijkstra", math.nan) if slip == 0 else storm_best
+            r["ratio"] = base / r["seconds"]
+        elif r["ours"] == "sound":
+            r["ratio"] = by_tool.get("storm sound value iteration", math.nan) / r["seconds"]
+        else:
+            r["ratio"] = math.nan
     print(f"# {kind} {n} states: model built in {t_model:.2f} s", file=sys.stderr, flush=True)
     return out
 
 
 def table(rows: list[dict]) -> str:
-    lines = ["| maze | states | tool | solve [s] | build [s] | max error | Bellman residual | note |",
-             "|---|---:|---|---:|---:|---:|---:|---|"]
+    lines = ["| maze | states | tool | solve [s] | build [s] | max error | Bellman residual | Storm best / ours "
+             "| peak mem / model | note |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
         b = "" if math.isnan(r["build"]) else f"{r['build']:.3f}"
+        ratio = "" if math.isnan(r["ratio"]) else f"{r['ratio']:.2f}x"
+        mem = "" if math.isnan(r["mem"]) else f"{r['mem']:.2f}"
         lines.append(f"| {r['kind']} | {r['n']:,} | {r['tool']} | {r['seconds']:.3f} | {b} | {r['err']:.1e} | "
-                     f"{r['residual']:.1e} | {r['note']} |")
+                     f"{r['residual']:.1e} | {ratio} | {mem} | {r['note']} |")
     return "\n".join(lines)
 
 
+def warm_up() -> float:
+    """Compile (or load from numba's cache) the engine's kernels once, outside every timing."""
+    t = time.perf_counter()
+    solve(grid_maze((4, 4), slip=0.2))
+    solve(grid_maze((4, 4), slip=0.2), options=ModifiedPolicyIterationOptions(sound=True))
+    return time.perf_counter() - t
 
 
 def versions() -> str:
@@ -187,20 +284,27 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000, 10_000, 100_000, 1_000_000],
                     help="approximate state counts (square 2-D mazes)")
     ap.add_argument("--quick", action="store_true", help="sizes 1e3 and 1e4 only")
-    ap.add_argument("--slip-max", type=int, default=100_000, help="largest slip maze (policy iteration cost)")
-    ap.add_argument("--vi-max", type=int, default=100_000, help="largest maze for our value iteration")
+    ap.add_argument("--slips", type=float, nargs="+", default=[0.1, 0.2, 0.3], help="slip probabilities (> 0)")
+    ap.add_argument("--slip-max", type=int, default=10_000_000, help="largest slip maze")
+    ap.add_argument("--pi-max", type=int, default=100_000, help="largest slip maze for our policy iteration")
+    ap.add_argument("--vi-max", type=int, default=10_000, help="largest maze for our value iteration")
     ap.add_argument("--networkx-max", type=int, default=1_000_000)
     ap.add_argument("--mdptoolbox-max", type=int, default=100_000)
     ap.add_argument("--no-storm", action="store_true")
     args = ap.parse_args(argv)
     sizes = [1000, 10_000] if args.quick else args.sizes
+    if any(not 0 < p <= 1 for p in args.slips):
+        ap.error(f"--slips must lie in (0, 1], got {args.slips}")
+    t_warm = warm_up()
     rows = []
     for n in sizes:
         rows += rows_for(n, 0.0, args)
         if n <= args.slip_max:
-            rows += rows_for(n, 0.1, args)
+            for slip in args.slips:
+                rows += rows_for(n, slip, args)
     print(table(rows))
     print()
+    print(f"numba kernels compiled or loaded from cache once before the timings: {t_warm:.2f} s")
     print(f"python {sys.version.split()[0]} on {platform.platform()}, {os.cpu_count()} cpus; {versions()}")
     return 0
 
