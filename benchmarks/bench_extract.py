@@ -14,8 +14,8 @@ Measures
 
 Usage::
 
-    /work/venv/bin/python benchmarks/bench_extract.py            # everything (several minutes)
-    /work/venv/bin/python benchmarks/bench_extract.py --quick    # K = 1 only, smaller sample set
+    python benchmarks/bench_extract.py            # everything (several minutes)
+    python benchmarks/bench_extract.py --quick    # K = 1 only, smaller sample set
 
 The machine may be shared: the load average is printed next to every timing.
 """
@@ -86,12 +86,12 @@ def per_sample(n_jobs: int, repeats: int) -> dict:
             "settle_s": float(np.mean(list(settle.values()))), "samples_per_s": n / best_pipe, "load": _load()}
 
 
-def _timed_chunk(config, samples, seed, jobs):
+def _timed_chunk(system, samples, seed, jobs):
     """``_run_chunk`` that stamps its results with the worker's pid and the chunk's wall-clock span."""
-    from models.scara.extract import _real_run_chunk
+    import models.extract as ex
 
     t0, c0 = time.time(), time.process_time()
-    out = _real_run_chunk(config, samples, seed, jobs)
+    out = ex._real_run_chunk(system, samples, seed, jobs)
     t1, c1 = time.time(), time.process_time()
     for r in out:
         r["_span"] = [os.getpid(), t0, t1, c1 - c0]
@@ -106,7 +106,7 @@ def _utilisation(model_results, workers: int, wall: float) -> tuple[float, float
 
 
 def full(samples: int, workers: int, dask: bool = False) -> dict:
-    import models.scara.extract as ex
+    import models.extract as ex
     from models.scara.extract import extract_model
 
     # Worker utilisation: chunks stamp their own wall span (the pool forks after this patch).
@@ -118,7 +118,7 @@ def full(samples: int, workers: int, dask: bool = False) -> dict:
     real_build = ex._build_model
 
     def build(*args):
-        captured.append(args[7])  # the results dict
+        captured.append(args[5])  # the results dict of models.extract._build_model
         return real_build(*args)
 
     ex._build_model = build
