@@ -28,7 +28,7 @@ _HELP = "extract a transition model by sampling a system's simulator (scara, gym
 def _add_common(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", required=True, help="model file to write (.npz), written atomically")
     p.add_argument("--samples", type=int, default=1, help="samples K per state and control (1 = cell centres, "
-                                                          "deterministic; default 1)")
+                                                          "deterministic; default 1, or the system config's own, e.g. 20 for gym MountainCar-v0)")
     p.add_argument("--seed", type=int, default=0, help="seed of the sample streams (default 0)")
     p.add_argument("--config", help="the system's configuration file (SCARA: .toml or .yaml); default the "
                                     "built-in defaults")
