@@ -88,11 +88,9 @@ def _reachability(model) -> np.ndarray:
 
 
 def _solve(model):
-    """``planner.solvers.solve`` when it is there (the engine), else None."""
-    try:
-        from planner.solvers import solve
-    except ImportError:
-        return None
+    """The exact engine's solve (our own package: a broken install must fail, not skip)."""
+    from planner.solvers import solve
+
     return solve(model)
 
 
@@ -127,8 +125,7 @@ def test_default_model_is_deterministic_and_gives_the_papers_plan_lengths(defaul
     J = _value_iteration(m)
     assert J[_start(m, 1, 1)] == pytest.approx(6.0) and J[_start(m, 8, 1)] == pytest.approx(5.0)
     res = _solve(m)
-    if res is not None:
-        assert res.J[_start(m, 1, 1)] == pytest.approx(6.0) and res.J[_start(m, 8, 1)] == pytest.approx(5.0)
+    assert res.J[_start(m, 1, 1)] == pytest.approx(6.0) and res.J[_start(m, 8, 1)] == pytest.approx(5.0)
     # the alpha coordinate does not matter: the same lengths from every start alpha
     for ia in range(7):
         i = m.state_of((0, 0, ia, 0, 0, 0, 1, 1, 0))
