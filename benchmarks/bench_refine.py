@@ -8,7 +8,7 @@ step bound. Differences: Drake's DirectCollocation uses its cubic-Hermite colloc
 collocation midpoint, first-order-hold torques, forward dynamics through AutoDiff of the MultibodyPlant), ours
 trapezoidal collocation with inverse-dynamics torques; the optima therefore differ slightly.
 
-Run: ``/work/venv/bin/python benchmarks/bench_refine.py [--repeats 5] [--drake-solvers ipopt,snopt]``.
+Run: ``python benchmarks/bench_refine.py [--repeats 5] [--drake-solvers ipopt,snopt]``.
 Wall-clock and CPU time (``time.process_time``, this process) are both printed: on a shared machine the wall
 time includes waiting for a core. Our first call also builds the NLP ("build s"); later calls reuse it.
 """
@@ -75,8 +75,26 @@ def _sym_fk(config, q, sym):
     return x, y
 
 
-def bench_drake(wp, config, options, solver_name, repeats):
-    """The same problem with pydrake.planning.DirectCollocation; returns timings and the optimum."""
+GUESSES = ("chosen", "hold", "lo", "hi")
+
+
+def initial_guess(wp, config, options, guess):
+    """A warm start for Drake: ``chosen`` (ours), ``hold`` (alpha held at the start alpha), ``lo``/``hi`` (alpha
+    moved by the quintic to the low/high end of the grid's alpha range)."""
+    from planner.refine import _alpha_range, _clean_waypoints, _dynamics, _time_scale, _warm_start, warm_start
+
+    if guess == "chosen":
+        return warm_start(wp, config=config, options=options)
+    if guess == "hold":
+        return warm_start(wp, config=config, options=dataclasses.replace(options, alpha_candidates=1))
+    lo, hi = _alpha_range(config)
+    Q, dQ, d2Q = _warm_start(config, _clean_waypoints(wp), math.radians(config.grid.alpha_nominal_deg),
+                             options.n_intervals, alpha_end=lo if guess == "lo" else hi)
+    return _time_scale(_dynamics(config), Q, dQ, d2Q, options)
+
+
+def bench_drake(wp, config, options, solver_name, repeats, guess="chosen"):
+    """The same problem with pydrake.planning.DirectCollocation from ``initial_guess(..., guess)``."""
     import pydrake.symbolic as sym
     from pydrake.planning import DirectCollocation
     from pydrake.solvers import IpoptSolver, SnoptSolver, SolverOptions
@@ -84,10 +102,8 @@ def bench_drake(wp, config, options, solver_name, repeats):
 
     from models.scara.config import wall_rectangles
     from models.scara.replay import build_arm_plant, hermite_resample, peg_clearance, peg_positions
-    from planner.refine import warm_start
-
     N = options.n_intervals
-    ws = warm_start(wp, config=config, options=options)
+    ws = initial_guess(wp, config, options, guess)
     t_build = time.perf_counter()
     _, plant, _, _ = build_arm_plant(config, walls=False)
     ctx = plant.CreateDefaultContext()
@@ -201,6 +217,9 @@ def main(argv=None) -> int:
     ap.add_argument("--n-intervals", type=int, default=None, help="override RefineOptions.n_intervals")
     ap.add_argument("--max-step", type=float, default=None, help="override RefineOptions.max_step (m)")
     ap.add_argument("--robustness", type=int, default=20, help="perturbed warm starts per start (default 20; 0 skips)")
+    ap.add_argument("--guesses", default="chosen", help=f"comma list of Drake initial guesses among {','.join(GUESSES)} "
+                    "(default chosen: the warm start ours uses)")
+    ap.add_argument("--no-mass-error", action="store_true", help="skip the replay under model error")
     args = ap.parse_args(argv)
 
     from importlib.metadata import version
@@ -224,21 +243,35 @@ def main(argv=None) -> int:
               "| min clearance mm | replay dev mm | replay contact |")
     print(header)
     print("|---" * (header.count("|") - 1) + "|")
+    best = {}
     for name, wp in PLANS.items():
         r = bench_ours(wp, config, options, args.repeats)
         print(f"| {name} | CasADi trapezoidal + IPOPT (ours) | {r['success']} | {r['status']} | {r['iterations']} "
               f"| {r['build']:.2f} | {r['solve_median']:.3f} [{r['solve_min']:.3f}, {r['solve_max']:.3f}] "
               f"| {r['cpu_median']:.3f} | {r['duration']:.4f} | {r['min_clearance'] * 1e3:.2f} | {r['replay_dev'] * 1e3:.3f} "
               f"| {r['replay_contact']} |", flush=True)
-        for solver in [s for s in args.drake_solvers.split(",") if s]:
-            d = bench_drake(wp, config, options, solver, args.drake_repeats)
-            print(f"| {name} | Drake DirectCollocation + {solver.upper()} | {d['success']} | {d['status']} "
+        best[name] = {"ours": r["duration"] if r["success"] else math.nan, "peers": []}
+        for solver, guess in [(s, g) for s in args.drake_solvers.split(",") if s
+                              for g in args.guesses.split(",") if g]:
+            d = bench_drake(wp, config, options, solver, args.drake_repeats, guess)
+            if d["success"]:
+                best[name]["peers"].append((d["duration"], f"{solver.upper()} from {guess}"))
+            print(f"| {name} | Drake DirectCollocation + {solver.upper()} from {guess} | {d['success']} | {d['status']} "
                   f"| {d['iterations']} | {d['build']:.2f} | {d['solve_median']:.3f} [{d['solve_min']:.3f}, "
                   f"{d['solve_max']:.3f}] | {d['cpu_median']:.3f} | {d['duration']:.4f} | {d['min_clearance'] * 1e3:.2f} | - | - |",
                   flush=True)
+    if any(b["peers"] for b in best.values()):
+        print("\nbest refined duration: ours against the best Drake reaches over solvers and initial guesses")
+        print("| start | ours s | best Drake s | by | ours / best - 1 |")
+        print("|---|---|---|---|---|")
+        for name, b in best.items():
+            if b["peers"]:
+                dur, by = min(b["peers"])
+                print(f"| {name} | {b['ours']:.4f} | {dur:.4f} | {by} | {100 * (b['ours'] / dur - 1):+.2f} % |")
     if args.robustness:
         robustness(config, options, args.robustness)
-    mass_error(config, options)
+    if not args.no_mass_error:
+        mass_error(config, options)
     return 0
 
 

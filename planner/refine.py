@@ -44,8 +44,19 @@ Warm start
 The waypoints (cell centres of the discrete plan, consecutive repeats dropped) are joined by straight
 segments whose corners are rounded (Gaussian, 1 cm), traversed with the quintic rest-to-rest profile
 ``s(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5``, and each knot is placed by closed-form inverse kinematics at the
-start alpha. Since ``tau`` scales as ``1/T^2`` along a fixed geometric path, the initial ``T`` is the
-smallest that keeps the velocities and the median knot torque within the derated limits.
+start alpha, or, with a free alpha, at an alpha that moves from the start alpha to an end alpha by the same
+quintic. Since ``tau`` scales as ``1/T^2`` along a fixed geometric path, the initial ``T`` is the smallest
+that keeps the velocities and the median knot torque within the derated limits; with a free alpha the end
+alpha is the one, among ``alpha_candidates`` spread over the grid's alpha range (and the start alpha), whose
+profile allows the shortest such ``T`` (a few milliseconds of inverse kinematics, no NLP solve).
+
+Why: the problem has several local minima that differ in how the hand turns. From (0.28, 0.28) the
+alpha-held warm start led IPOPT (ours, and Drake's DirectCollocation with IPOPT) to a 0.368 s motion, while
+SNOPT from the same guess found 0.345 s; the transcription was not the cause (Drake+IPOPT matched ours to
+0.1 %). Warm starts whose alpha moves towards the low end of its range reach the 0.345 s basin, and the
+shortest time-scaled warm start picks one of them; from (0.49, 0.28) it picks a profile towards the high end
+and every guess tried reaches the same 0.325 s. ``benchmarks/bench_refine.py --guesses`` compares against
+Drake+SNOPT and Drake+IPOPT from several guesses.
 
 The NLP (symbolic graph, derivatives, IPOPT instance) is built once per ``(config, options)`` and cached;
 start, goal and warm start change only numbers.
@@ -126,6 +137,9 @@ class RefineOptions:
         IPOPT tolerance [1e-6].
     ipopt_print_level : int
         IPOPT verbosity 0..12 [0].
+    alpha_candidates : int
+        Free alpha only: end alphas, evenly spread over the grid's alpha range, among which the warm start's
+        alpha profile is chosen (module docstring) [15]; 1 keeps alpha at the start alpha.
     """
 
     n_intervals: int = 40
@@ -143,6 +157,7 @@ class RefineOptions:
     max_iter: int = 500
     tol: float = 1e-6
     ipopt_print_level: int = 0
+    alpha_candidates: int = 15
 
     def __post_init__(self) -> None:
         if not isinstance(self.n_intervals, int) or self.n_intervals < 4:
@@ -169,6 +184,9 @@ class RefineOptions:
             raise RefineError("RefineOptions: with a free duration, duration_weight or effort_weight must be > 0")
         if not isinstance(self.max_iter, int) or self.max_iter < 1:
             raise RefineError(f"RefineOptions.max_iter must be an integer >= 1, got {self.max_iter!r}")
+        if not isinstance(self.alpha_candidates, int) or isinstance(self.alpha_candidates, bool) \
+                or self.alpha_candidates < 1:
+            raise RefineError(f"RefineOptions.alpha_candidates must be an integer >= 1, got {self.alpha_candidates!r}")
 
 
 def _pos(v) -> bool:
@@ -442,12 +460,14 @@ def _smooth_polyline(wp: np.ndarray, width: float, n: int = 400) -> np.ndarray:
     return S + (P[0] - S[0]) * (1.0 - frac) + (P[-1] - S[-1]) * frac
 
 
-def _warm_start(config, wp: np.ndarray, alpha_path: float, N: int, corner_width: float = 0.01):
+def _warm_start(config, wp: np.ndarray, alpha_path: float, N: int, corner_width: float = 0.01,
+                alpha_end: float | None = None):
     """Geometric warm start: ``Q(tau_k)``, ``dQ/dtau``, ``d2Q/dtau2`` at ``tau_k = k/N``.
 
     The waypoint polyline with rounded corners (so the warm start has no acceleration spikes), traversed by
-    the quintic profile in its arc length, inverse kinematics at ``alpha_path``. It may cut through a lip;
-    the smooth clearance constraint has a gradient inside a wall that pushes it out.
+    the quintic profile in its arc length, inverse kinematics at an alpha that moves from ``alpha_path`` to
+    ``alpha_end`` (default: stays) by the same quintic. It may cut through a lip; the smooth clearance
+    constraint has a gradient inside a wall that pushes it out.
     """
     from models.scara.kinematics import inverse
 
@@ -458,7 +478,9 @@ def _warm_start(config, wp: np.ndarray, alpha_path: float, N: int, corner_width:
     tau = np.linspace(0.0, 1.0, N + 1)
     s = arc[-1] * _quintic(tau)
     pts = np.stack([np.interp(s, arc, P[:, 0]), np.interp(s, arc, P[:, 1])], axis=1)
-    Q = np.stack([inverse(config, x, y, alpha_path) for x, y in pts])
+    end = alpha_path if alpha_end is None else float(alpha_end)
+    alphas = alpha_path + (end - alpha_path) * _quintic(tau)
+    Q = np.stack([inverse(config, x, y, a) for (x, y), a in zip(pts, alphas)])
     Q = np.unwrap(Q, axis=0)
     dQ = np.gradient(Q, tau, axis=0, edge_order=2)
     dQ[[0, -1]] = 0.0
@@ -504,6 +526,40 @@ def _time_scale(dyn, Q, dQ, d2Q, options: RefineOptions) -> WarmStart:
                      duration=T0)
 
 
+def _alpha_range(config) -> tuple[float, float]:
+    g = config.grid
+    return (math.radians(g.alpha0_deg - 0.5 * g.dalpha_deg), math.radians(g.alpha0_deg + (g.nalpha - 0.5) * g.dalpha_deg))
+
+
+def _best_warm_start(config, wp: np.ndarray, alpha: float | None, options: RefineOptions) -> WarmStart:
+    """The timed warm start; with a free alpha, the end alpha whose profile allows the shortest duration.
+
+    Candidates: ``options.alpha_candidates`` end alphas spread evenly over the grid's alpha range (and the
+    start alpha); ties keep the earlier. Raises ``UnreachableError`` when no candidate is reachable.
+    """
+    from models.scara.kinematics import UnreachableError
+
+    N, dyn = options.n_intervals, _dynamics(config)
+    alpha_start = float(alpha) if alpha is not None else math.radians(config.grid.alpha_nominal_deg)
+    ends = [alpha_start]
+    if alpha is None and options.alpha_candidates > 1:
+        lo, hi = _alpha_range(config)
+        ends += list(np.linspace(lo, hi, options.alpha_candidates))
+    best, error = None, None
+    for end in ends:
+        try:
+            Q, dQ, d2Q = _warm_start(config, wp, alpha_start, N, alpha_end=end)
+        except UnreachableError as exc:
+            error = exc
+            continue
+        ws = _time_scale(dyn, Q, dQ, d2Q, options)
+        if best is None or ws.duration < best.duration:
+            best = ws
+    if best is None:
+        raise error
+    return best
+
+
 def warm_start(waypoints_xy, *, config=None, alpha: float | None = None,
                options: RefineOptions | None = None) -> WarmStart:
     """The initial guess :func:`refine_path` starts from (also used to warm-start other solvers in benchmarks).
@@ -521,9 +577,7 @@ def warm_start(waypoints_xy, *, config=None, alpha: float | None = None,
         config = ScaraConfig()
     options = options or RefineOptions()
     wp = _clean_waypoints(waypoints_xy)
-    alpha_start = float(alpha) if alpha is not None else math.radians(config.grid.alpha_nominal_deg)
-    Q, dQ, d2Q = _warm_start(config, wp, alpha_start, options.n_intervals)
-    return _time_scale(_dynamics(config), Q, dQ, d2Q, options)
+    return _best_warm_start(config, wp, alpha, options)
 
 
 def _failure(status, reason, wp, alpha, options, config, *, iterations=0, solve_seconds=0.0, build_seconds=0.0):
@@ -576,17 +630,15 @@ def refine_path(waypoints_xy, *, config=None, alpha: float | None = None,
         raise RefineError(f"alpha must be None or a finite angle in radians, got {alpha!r}")
     wp = _clean_waypoints(waypoints_xy)
     N = options.n_intervals
-    grid = config.grid
-    alpha_start = float(alpha) if alpha is not None else math.radians(grid.alpha_nominal_deg)
     if alpha is None:
-        lo = math.radians(grid.alpha0_deg - 0.5 * grid.dalpha_deg)
-        hi = math.radians(grid.alpha0_deg + (grid.nalpha - 0.5) * grid.dalpha_deg)
+        lo, hi = _alpha_range(config)
     else:
         lo = hi = float(alpha)
     try:
-        Q, dQ, d2Q = _warm_start(config, wp, alpha_start, N)
+        ws = _best_warm_start(config, wp, alpha, options)
     except UnreachableError as exc:
         return _failure("not_solved", f"warm start: {exc}", wp, alpha, options, config)
+    Q = ws.q
 
     misses = _build_nlp.cache_info().misses
     nlp = _build_nlp(config, options)
@@ -605,7 +657,6 @@ def refine_path(waypoints_xy, *, config=None, alpha: float | None = None,
     v_max = np.asarray(options.velocity_limit, dtype=float)
     lim = 1.0 - options.derate
 
-    ws = _time_scale(dyn, Q, dQ, d2Q, options)
     T0 = ws.duration
     q_mid0 = 0.5 * (ws.q[:-1] + ws.q[1:]) + T0 / N / 8 * (ws.qd[:-1] - ws.qd[1:])
     x0 = np.concatenate([np.hstack([ws.q, ws.qd / nlp.v_scale, ws.qdd / nlp.a_scale,
