@@ -155,22 +155,8 @@ def grid_maze(
     >>> m.n_states, m.actions, m.coordinate_names
     (40, ('+x0', '-x0', '+x1', '-x1'), ('x0', 'x1', 'z0'))
     """
-    shape = tuple(shape)
-    if not shape or not all(isinstance(s, (int, np.integer)) and s >= 1 for s in shape):
-        raise ModelError(f"shape must be a non-empty sequence of ints >= 1, got {shape!r}")
-    shape = tuple(int(s) for s in shape)
-    irrelevant = tuple(irrelevant)
-    if not all(isinstance(s, (int, np.integer)) and s >= 1 for s in irrelevant):
-        raise ModelError(f"irrelevant sizes must be ints >= 1, got {irrelevant!r}")
-    irrelevant = tuple(int(s) for s in irrelevant)
-    if not 0.0 <= float(wall_density) <= 1.0:
-        raise ModelError(f"wall_density must lie in [0, 1], got {wall_density!r}")
-    if not 0.0 <= float(slip) <= 1.0:
-        raise ModelError(f"slip must lie in [0, 1], got {slip!r}")
+    shape, irrelevant, goal = _checked_maze_args(shape, wall_density, slip, irrelevant, goal)
     d = len(shape)
-    goal = (shape[0] - 1,) + (0,) * (d - 1) if goal is None else tuple(int(g) for g in goal)
-    if len(goal) != d or any(not 0 <= g < s for g, s in zip(goal, shape)):
-        raise ModelError(f"goal {goal!r} is not a cell of a maze of shape {shape}")
 
     rng = np.random.default_rng(seed)
     open_k = _random_open_passages(shape, float(wall_density), rng)
@@ -178,16 +164,8 @@ def grid_maze(
     n_z = int(np.prod(irrelevant)) if irrelevant else 1
     n = n_maze * n_z
     m = 2 * d
-    strides = [int(np.prod(shape[k + 1:])) for k in range(d)]
     cell = np.arange(n_maze)
-    # Successor maze cell of every (cell, direction), blocked moves stay.
-    nxt = np.empty((n_maze, m), dtype=np.int64)
-    for k in range(d):
-        fwd = open_k[k].reshape(-1)
-        back = np.zeros(n_maze, dtype=bool)
-        back[cell[fwd] + strides[k]] = True  # open towards -e_k from c + e_k
-        nxt[:, 2 * k] = np.where(fwd, cell + strides[k], cell)
-        nxt[:, 2 * k + 1] = np.where(back, cell - strides[k], cell)
+    nxt = _successor_cells(shape, open_k)
     goal_cell = int(np.ravel_multi_index(goal, shape))
     nxt[goal_cell] = goal_cell
     # State s = maze_cell * n_z + z (irrelevant coordinates vary fastest).
@@ -210,3 +188,40 @@ def grid_maze(
     meta = {"builder": "models.maze.grid_maze", "shape": list(shape), "wall_density": float(wall_density),
             "slip": float(slip), "irrelevant": list(irrelevant), "seed": int(seed), "goal": list(goal)}
     return TransitionModel(StateGrid(tuple(coords)), np.arange(n), grid_maze_actions(d), P, cost, terminal, meta=meta)
+
+
+def _checked_maze_args(shape, wall_density, slip, irrelevant, goal):
+    """``shape``, ``irrelevant`` and ``goal`` as tuples of int; ModelError on any bad argument of :func:`grid_maze`."""
+    shape = tuple(shape)
+    if not shape or not all(isinstance(s, (int, np.integer)) and s >= 1 for s in shape):
+        raise ModelError(f"shape must be a non-empty sequence of ints >= 1, got {shape!r}")
+    shape = tuple(int(s) for s in shape)
+    irrelevant = tuple(irrelevant)
+    if not all(isinstance(s, (int, np.integer)) and s >= 1 for s in irrelevant):
+        raise ModelError(f"irrelevant sizes must be ints >= 1, got {irrelevant!r}")
+    irrelevant = tuple(int(s) for s in irrelevant)
+    if not 0.0 <= float(wall_density) <= 1.0:
+        raise ModelError(f"wall_density must lie in [0, 1], got {wall_density!r}")
+    if not 0.0 <= float(slip) <= 1.0:
+        raise ModelError(f"slip must lie in [0, 1], got {slip!r}")
+    d = len(shape)
+    goal = (shape[0] - 1,) + (0,) * (d - 1) if goal is None else tuple(int(g) for g in goal)
+    if len(goal) != d or any(not 0 <= g < s for g, s in zip(goal, shape)):
+        raise ModelError(f"goal {goal!r} is not a cell of a maze of shape {shape}")
+    return shape, irrelevant, goal
+
+
+def _successor_cells(shape: tuple[int, ...], open_k: list[np.ndarray]) -> np.ndarray:
+    """Successor maze cell ``(n_cells, 2 d)`` of every (cell, direction ``+x0, -x0, ...``); blocked moves stay."""
+    d = len(shape)
+    n_maze = int(np.prod(shape))
+    strides = [int(np.prod(shape[k + 1:])) for k in range(d)]
+    cell = np.arange(n_maze)
+    nxt = np.empty((n_maze, 2 * d), dtype=np.int64)
+    for k in range(d):
+        fwd = open_k[k].reshape(-1)
+        back = np.zeros(n_maze, dtype=bool)
+        back[cell[fwd] + strides[k]] = True  # open towards -e_k from c + e_k
+        nxt[:, 2 * k] = np.where(fwd, cell + strides[k], cell)
+        nxt[:, 2 * k + 1] = np.where(back, cell - strides[k], cell)
+    return nxt

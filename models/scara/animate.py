@@ -428,9 +428,6 @@ def record_animation(config: ScaraConfig, motions: Sequence[Motion], *, markers:
     AnimationError
         No motions.
     """
-    from pydrake.geometry import Box, Cylinder, Rgba
-    from pydrake.math import RigidTransform, RotationMatrix
-
     from models.scara.plant import ScaraSimulator
 
     opts = options or AnimationOptions()
@@ -439,14 +436,32 @@ def record_animation(config: ScaraConfig, motions: Sequence[Motion], *, markers:
         raise AnimationError("an animation needs at least one motion")
     if simulator is None:
         simulator = ScaraSimulator(config)
-    plant = simulator.plant
-    pctx = plant.CreateDefaultContext()
-    bodies = list(simulator.links) + [simulator.peg]
-    lengths = config.arm.link_lengths
-    r = config.arm.peg_radius
     meshcat = _new_meshcat()
+    boxes = _draw_scene(meshcat, config, markers, opts)
+    recorder = _Recorder(meshcat, simulator, boxes, opts)
 
-    # static scene
+    meshcat.StartRecording(frames_per_second=opts.fps, set_visualizations_while_recording=False)
+    t0 = 0.0
+    for m in motions:
+        t0 = recorder.motion(m, t0, pause=m is not motions[-1])
+    meshcat.StopRecording()
+    meshcat.PublishRecording()
+    _frame_hole(meshcat, config)
+    page = meshcat.StaticHtml()
+    legend = _legend_html(title, [m.note for m in motions if m.note] + list(notes), opts)
+    cut = page.rfind("</body>")
+    return page[:cut] + legend + page[cut:] if cut >= 0 else page + legend
+
+
+def _draw_scene(meshcat, config: ScaraConfig, markers, opts: AnimationOptions) -> dict:
+    """The static scene (walls, goal, plan markers), the arm, the force arrow and the label's segments.
+
+    Returns the label's segment boxes (:func:`_segment_boxes`) the recorder switches on and off.
+    """
+    from pydrake.geometry import Box, Cylinder, Rgba
+    from pydrake.math import RigidTransform
+
+    r = config.arm.peg_radius
     for rect in wall_rectangles(config):
         (cx, cy), (w, h) = rect.center, rect.size
         meshcat.SetObject(f"/walls/{rect.name}", Box(w, h, config.walls.height), Rgba(*_WALL_RGBA))
@@ -459,7 +474,7 @@ def record_animation(config: ScaraConfig, motions: Sequence[Motion], *, markers:
         meshcat.SetObject(f"/plan/dot{k}", Cylinder(0.0025, 0.002), Rgba(*_MARKER_RGB, 1.0))
         meshcat.SetTransform(f"/plan/dot{k}", RigidTransform([mx, my, _Z_MARKER]))
         _draw_text(meshcat, f"/plan/num{k}", str(k), mx + 0.004, my + 0.003, 0.009, _MARKER_RGB)
-    for k, length in enumerate(lengths):
+    for k, length in enumerate(config.arm.link_lengths):
         z = _Z_LINK + 0.004 * k
         meshcat.SetObject(f"/arm/link{k + 1}/bar", Box(length, opts.link_width, 0.004), Rgba(*ARM_RGB, 1.0))
         meshcat.SetTransform(f"/arm/link{k + 1}/bar", RigidTransform([0.5 * length, 0.0, z]))
@@ -482,12 +497,26 @@ def record_animation(config: ScaraConfig, motions: Sequence[Motion], *, markers:
             p = f"/label/{i}{seg}"
             meshcat.SetObject(p, Box(sx, sy, 0.002), Rgba(*_LABEL_RGB, 1.0))
             meshcat.SetTransform(p, RigidTransform([lx + i * 0.8 * label_h + cx, ly + cy, _Z_LABEL]))
+    return boxes
 
-    meshcat.StartRecording(frames_per_second=opts.fps, set_visualizations_while_recording=False)
-    t0 = 0.0
-    shown_label: dict[str, bool] = {}
-    arrow_on = None
-    for m in motions:
+
+class _Recorder:
+    """Writes the keyframes of motions into a recording Meshcat: arm pose, force arrow, step label.
+
+    Only changes of the arrow's and the label segments' visibility are written (the state kept here).
+    """
+
+    def __init__(self, meshcat, simulator, boxes: dict, opts: AnimationOptions) -> None:
+        self.meshcat, self.boxes, self.opts = meshcat, boxes, opts
+        self.plant = simulator.plant
+        self.pctx = self.plant.CreateDefaultContext()
+        self.bodies = list(simulator.links) + [simulator.peg]
+        self.shown_label: dict[str, bool] = {}
+        self.arrow_on = None
+
+    def motion(self, m: Motion, t0: float, *, pause: bool) -> float:
+        """Record ``m`` from page time ``t0`` (then hold ``pause_seconds`` if ``pause``); the page time after it."""
+        opts = self.opts
         speed = {"planned": 1.0, "refined": 1.0 / opts.refined_slowdown, "executed": opts.executed_speed}[m.kind]
         n_frames = max(1, int(math.floor(m.duration / speed * opts.fps + 1e-9)) + 1)
         tau = m.t[0] + np.arange(n_frames) / opts.fps * speed  # motion clock at each frame
@@ -499,45 +528,48 @@ def record_animation(config: ScaraConfig, motions: Sequence[Motion], *, markers:
         q = m.q[pos] + w * (m.q[nxt] - m.q[pos])
         f = m.force[pos] + w * (m.force[nxt] - m.force[pos])
         step = m.step[pos]
-        n_pause = int(round(opts.pause_seconds * opts.fps)) if m is not motions[-1] else 0
+        n_pause = int(round(opts.pause_seconds * opts.fps)) if pause else 0
         for k in range(n_frames + n_pause):
             kk = min(k, n_frames - 1)
             t = t0 + k / opts.fps
-            plant.SetPositions(pctx, q[kk])
-            for b, body in enumerate(bodies):
-                X = plant.EvalBodyPoseInWorld(pctx, body)
-                path = f"/arm/link{b + 1}" if b < 3 else "/arm/peg"
-                meshcat.SetTransform(path, X, t)
-            fx, fy = f[kk]
-            mag = math.hypot(fx, fy)
-            on = mag >= opts.min_force
-            if on:
-                p_peg = plant.EvalBodyPoseInWorld(pctx, bodies[3]).translation()
-                length = min(mag * opts.arrow_m_per_n, opts.max_arrow)
-                R = RotationMatrix.MakeZRotation(math.atan2(fy, fx))
-                meshcat.SetTransform("/force/shaft", RigidTransform(R, [p_peg[0], p_peg[1], _Z_FORCE]), t)
-                meshcat.SetProperty("/force/shaft", "scale", [length, 1.0, 1.0], t)
-                tip = np.array([p_peg[0], p_peg[1], _Z_FORCE]) + R.matrix() @ np.array([length, 0.0, 0.0])
-                meshcat.SetTransform("/force/head", RigidTransform(R, tip), t)
-            if on != arrow_on:
-                meshcat.SetProperty("/force", "visible", on, t)
-                arrow_on = on
-            text = (_KIND_LETTER[m.kind] + (str(int(step[kk]))[-2:] if step[kk] >= 0 else "")).ljust(3)
-            for i, ch in enumerate(text):
-                lit = set(_SEGMENTS.get(ch, ""))
-                for seg in boxes:
-                    key, value = f"{i}{seg}", seg in lit
-                    if shown_label.get(key) != value:
-                        meshcat.SetProperty(f"/label/{key}", "visible", value, t)
-                        shown_label[key] = value
-        t0 += (n_frames + n_pause) / opts.fps
-    meshcat.StopRecording()
-    meshcat.PublishRecording()
-    _frame_hole(meshcat, config)
-    page = meshcat.StaticHtml()
-    legend = _legend_html(title, [m.note for m in motions if m.note] + list(notes), opts)
-    cut = page.rfind("</body>")
-    return page[:cut] + legend + page[cut:] if cut >= 0 else page + legend
+            self._pose(q[kk], t)
+            self._force(f[kk], t)
+            self._label((_KIND_LETTER[m.kind] + (str(int(step[kk]))[-2:] if step[kk] >= 0 else "")).ljust(3), t)
+        return t0 + (n_frames + n_pause) / opts.fps
+
+    def _pose(self, q, t: float) -> None:
+        self.plant.SetPositions(self.pctx, q)
+        for b, body in enumerate(self.bodies):
+            X = self.plant.EvalBodyPoseInWorld(self.pctx, body)
+            path = f"/arm/link{b + 1}" if b < 3 else "/arm/peg"
+            self.meshcat.SetTransform(path, X, t)
+
+    def _force(self, f, t: float) -> None:
+        from pydrake.math import RigidTransform, RotationMatrix
+
+        fx, fy = f
+        mag = math.hypot(fx, fy)
+        on = mag >= self.opts.min_force
+        if on:
+            p_peg = self.plant.EvalBodyPoseInWorld(self.pctx, self.bodies[3]).translation()
+            length = min(mag * self.opts.arrow_m_per_n, self.opts.max_arrow)
+            R = RotationMatrix.MakeZRotation(math.atan2(fy, fx))
+            self.meshcat.SetTransform("/force/shaft", RigidTransform(R, [p_peg[0], p_peg[1], _Z_FORCE]), t)
+            self.meshcat.SetProperty("/force/shaft", "scale", [length, 1.0, 1.0], t)
+            tip = np.array([p_peg[0], p_peg[1], _Z_FORCE]) + R.matrix() @ np.array([length, 0.0, 0.0])
+            self.meshcat.SetTransform("/force/head", RigidTransform(R, tip), t)
+        if on != self.arrow_on:
+            self.meshcat.SetProperty("/force", "visible", on, t)
+            self.arrow_on = on
+
+    def _label(self, text: str, t: float) -> None:
+        for i, ch in enumerate(text):
+            lit = set(_SEGMENTS.get(ch, ""))
+            for seg in self.boxes:
+                key, value = f"{i}{seg}", seg in lit
+                if self.shown_label.get(key) != value:
+                    self.meshcat.SetProperty(f"/label/{key}", "visible", value, t)
+                    self.shown_label[key] = value
 
 
 def _frame_hole(meshcat, config: ScaraConfig) -> None:

@@ -170,68 +170,89 @@ def run_closed_loop(
     if is_goal is None:
         def is_goal(idx: tuple[int, ...]) -> bool:
             return bool(goal_mask(config, grid, np.asarray(idx)))
-    deltas = np.asarray(control_deltas(config))
     t_wall = time.perf_counter()
     pose = _start_pose(start, config, opts.alpha_deg)
     simulator.reset_pose(pose[0], pose[1], pose[2])
-    ref = simulator.reference
-    measured, qs, refs, cells, clipped, controls, settled = [], [], [ref.copy()], [], [], [], []
-    penalties = 0
-    reason = "step cap"
-    sim_time = 0.0
+    run = _Run(simulator, grid, np.asarray(control_deltas(config)))
+    reason = _drive(policy, is_goal, run, int(opts.max_steps))
+    return run.execution(reached=bool(is_goal(run.cells[-1])), reason=reason, t_wall=t_wall)
 
-    def observe() -> tuple[int, ...]:
-        m = simulator.measure()
-        d = discretise(grid, m)
-        measured.append(m)
-        qs.append(simulator.positions())
-        cells.append(d.index)
-        clipped.append(d.clipped)
-        return d.index
 
-    idx = observe()
-    for _ in range(int(opts.max_steps) + 1):
+def _control_index(u: str | int) -> int:
+    """The index of the control a policy returned (a name or an index); ModelError if there is none such."""
+    k = CONTROL_NAMES.index(u) if isinstance(u, str) and u in CONTROL_NAMES else u
+    if isinstance(k, str) or not 0 <= int(k) < len(CONTROL_NAMES):
+        raise ModelError(f"policy returned control {u!r}; controls are {list(CONTROL_NAMES)}")
+    return int(k)
+
+
+def _drive(policy, is_goal, run: _Run, max_steps: int) -> str:
+    """Step ``run`` under ``policy`` until the goal, no control, a policy error or the cap; the reason."""
+    idx = run.observe()
+    for _ in range(max_steps + 1):
         if is_goal(idx):
-            reason = "goal"
-            break
-        if len(controls) >= int(opts.max_steps):
-            reason = "step cap"
-            break
+            return "goal"
+        if len(run.controls) >= max_steps:
+            return "step cap"
         try:
             u = policy(idx)
         except ValueError as exc:
-            reason = f"policy error: {exc}"
-            break
+            return f"policy error: {exc}"
         if u is None:
-            reason = "no control"
-            break
-        k = CONTROL_NAMES.index(u) if isinstance(u, str) else int(u)
-        if not 0 <= k < len(CONTROL_NAMES):
-            raise ModelError(f"policy returned control {u!r}; controls are {list(CONTROL_NAMES)}")
-        new_ref = ref + deltas[k]
-        if simulator.leaves_grid(new_ref):
-            penalties += 1
+            return "no control"
+        run.step(_control_index(u))
+        idx = run.observe()
+    return "step cap"
+
+
+class _Run:
+    """The record of one closed-loop run while it happens (the rows of :class:`Execution`)."""
+
+    def __init__(self, simulator, grid: StateGrid, deltas: np.ndarray) -> None:
+        self.simulator, self.grid, self.deltas = simulator, grid, deltas
+        self.ref = simulator.reference
+        self.measured, self.qs, self.refs, self.cells, self.clipped = [], [], [self.ref.copy()], [], []
+        self.controls, self.settled = [], []
+        self.penalties = 0
+        self.sim_time = 0.0
+
+    def observe(self) -> tuple[int, ...]:
+        """Measure and discretise the plant's state now; the cell's coordinate indices."""
+        m = self.simulator.measure()
+        d = discretise(self.grid, m)
+        self.measured.append(m)
+        self.qs.append(self.simulator.positions())
+        self.cells.append(d.index)
+        self.clipped.append(d.clipped)
+        return d.index
+
+    def step(self, k: int) -> None:
+        """Move the reference by control ``k`` (a penalty, reference kept, if it would leave the grid); settle."""
+        new_ref = self.ref + self.deltas[k]
+        if self.simulator.leaves_grid(new_ref):
+            self.penalties += 1
         else:
-            ref = new_ref
-            simulator.set_reference(ref)
-        t, ok = simulator.settle()
-        sim_time += t
-        controls.append(CONTROL_NAMES[k])
-        settled.append(bool(ok))
-        refs.append(ref.copy())
-        idx = observe()
-    return Execution(
-        reached=bool(is_goal(idx)),
-        steps=len(controls),
-        reason=reason,
-        controls=tuple(controls),
-        cells=tuple(cells),
-        measured=np.asarray(measured),
-        q=np.asarray(qs),
-        references=np.asarray(refs),
-        penalties=penalties,
-        settled=tuple(settled),
-        clipped=tuple(clipped),
-        sim_time=float(sim_time),
-        seconds=time.perf_counter() - t_wall,
-    )
+            self.ref = new_ref
+            self.simulator.set_reference(self.ref)
+        t, ok = self.simulator.settle()
+        self.sim_time += t
+        self.controls.append(CONTROL_NAMES[k])
+        self.settled.append(bool(ok))
+        self.refs.append(self.ref.copy())
+
+    def execution(self, *, reached: bool, reason: str, t_wall: float) -> Execution:
+        return Execution(
+            reached=reached,
+            steps=len(self.controls),
+            reason=reason,
+            controls=tuple(self.controls),
+            cells=tuple(self.cells),
+            measured=np.asarray(self.measured),
+            q=np.asarray(self.qs),
+            references=np.asarray(self.refs),
+            penalties=self.penalties,
+            settled=tuple(self.settled),
+            clipped=tuple(self.clipped),
+            sim_time=float(self.sim_time),
+            seconds=time.perf_counter() - t_wall,
+        )

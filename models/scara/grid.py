@@ -27,7 +27,7 @@ from models.errors import GridError
 from models.grid import Coordinate, StateGrid
 from models.scara.config import ScaraConfig
 
-__all__ = ["COORDINATES", "scara_grid", "discretise", "Discretised", "goal_mask", "cell_centre", "start_indices"]
+__all__ = ["COORDINATES", "scara_grid", "discretise", "SnappedState", "goal_mask", "cell_centre", "start_indices"]
 
 #: Coordinate names of Eq. 7 in grid order.
 COORDINATES = ("x", "y", "alpha", "xdot", "ydot", "alphadot", "fx", "fy", "nz")
@@ -54,7 +54,7 @@ def scara_grid(config: ScaraConfig) -> StateGrid:
 
 
 @dataclass(frozen=True)
-class Discretised:
+class SnappedState:
     """A measured state snapped to the grid.
 
     Attributes
@@ -89,7 +89,7 @@ class _Snapper:
         shape = grid.shape
         self.strides = [int(np.prod(shape[k + 1:], dtype=np.int64)) for k in range(len(shape))]
 
-    def __call__(self, measured) -> Discretised:
+    def __call__(self, measured) -> SnappedState:
         idx, clipped, cell = [], [], 0
         for k, value in enumerate(measured):
             v = float(value)
@@ -101,7 +101,7 @@ class _Snapper:
             i = bisect.bisect_right(self.mids[k], v)
             idx.append(i)
             cell += i * self.strides[k]
-        return Discretised(tuple(idx), cell, tuple(clipped))
+        return SnappedState(tuple(idx), cell, tuple(clipped))
 
 
 @functools.lru_cache(maxsize=8)
@@ -109,7 +109,7 @@ def _snapper(grid: StateGrid) -> _Snapper:
     return _Snapper(grid)
 
 
-def discretise(grid: StateGrid, measured) -> Discretised:
+def discretise(grid: StateGrid, measured) -> SnappedState:
     """Snap a measured 9-vector (units of :data:`COORDINATES`) to the grid, clipping and recording overflow.
 
     Same bins as :meth:`StateGrid.snap` (a value halfway between two centres goes up); a value

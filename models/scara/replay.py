@@ -12,8 +12,8 @@ with ``tau_ff`` the refined torques (first-order hold) and ``q_ref`` the cubic H
 refined knots. After the motion the reference holds the final pose (``tau_ff = 0``) for ``hold_time``.
 
 The numpy helpers (:func:`peg_clearance`, :func:`peg_positions`, :func:`hermite_resample`) never import
-pydrake; :func:`build_arm_plant`, :func:`replay_trajectory` and :func:`validate_in_drake` import it when
-called.
+pydrake; :func:`replay_trajectory` and :func:`replay_refinement` import it when called (the plant itself
+comes from :func:`models.scara.plant.build_arm_plant`).
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ __all__ = [
     "hermite_resample",
     "peg_clearance",
     "peg_positions",
+    "replay_refinement",
     "replay_trajectory",
-    "validate_in_drake",
 ]
 
 
@@ -172,16 +172,35 @@ def replay_trajectory(t, q, qd, tau, *, config=None, options: ReplayOptions | No
     ModelError
         Arrays of inconsistent shapes or non-finite values, or times not increasing.
     """
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.controllers import PidController
-    from pydrake.systems.primitives import Adder, TrajectorySource
-    from pydrake.trajectories import PiecewisePolynomial
-
     if config is None:
         from models.scara.config import ScaraConfig
 
         config = ScaraConfig()
     options = options or ReplayOptions()
+    t, q, qd, tau = _checked_knots(t, q, qd, tau)
+    T = float(t[-1])
+    q_ref, v_ref, tau_ff = _references(t, q, qd, tau, options.hold_time)
+
+    from models.scara.plant import build_arm_plant
+
+    builder, plant, _, peg = build_arm_plant(config, time_step=options.time_step, mass_scale=options.mass_scale)
+    _add_tracking_controller(builder, plant, config, q[0], options.bandwidth, q_ref, v_ref, tau_ff)
+    times, qs, forces, contact, sim_seconds = _simulate(builder.Build(), plant, q[0], qd[0], T + options.hold_time)
+
+    peg_path = peg_positions(config, qs)
+    ref = peg_positions(config, np.stack([q_ref.value(min(s, T + options.hold_time)).ravel() for s in times]))
+    dev = np.linalg.norm(peg_path - ref, axis=1)
+    clearance = peg_clearance(config, peg_path)
+    final = peg_positions(config, q[-1])[0]
+    return ReplayResult(
+        max_deviation=float(dev.max()), min_clearance=float(clearance.min()), contact=contact,
+        max_contact_force=float(max(forces) if forces else 0.0),
+        final_error=float(np.linalg.norm(peg_path[-1] - final)), t=times, q=qs, peg_path=peg_path,
+        options=options, sim_seconds=sim_seconds)
+
+
+def _checked_knots(t, q, qd, tau):
+    """The knots as float arrays, times shifted to start at 0; ModelError on bad shapes or values."""
     t = np.asarray(t, dtype=float)
     q, qd, tau = (np.asarray(a, dtype=float) for a in (q, qd, tau))
     n = len(t)
@@ -189,9 +208,14 @@ def replay_trajectory(t, q, qd, tau, *, config=None, options: ReplayOptions | No
         raise ModelError(f"replay needs t (n,) and q, qd, tau (n, 3); got {t.shape}, {q.shape}, {qd.shape}, {tau.shape}")
     if not all(np.all(np.isfinite(a)) for a in (t, q, qd, tau)) or np.any(np.diff(t) <= 0):
         raise ModelError("replay needs finite arrays and strictly increasing times")
-    t = t - t[0]
+    return t - t[0], q, qd, tau
+
+
+def _references(t, q, qd, tau, hold: float):
+    """``q_ref`` (cubic Hermite, then the final pose held), its derivative and ``tau_ff`` (first-order hold, then 0)."""
+    from pydrake.trajectories import PiecewisePolynomial
+
     T = float(t[-1])
-    hold = options.hold_time
     eps = min(1e-6, 0.1 * float(np.diff(t).min()))
     q_ref = PiecewisePolynomial.CubicHermite(t, q.T, qd.T)
     tau_t = np.append(t, [T + eps, T + hold + 2 * eps])
@@ -200,19 +224,23 @@ def replay_trajectory(t, q, qd, tau, *, config=None, options: ReplayOptions | No
     if hold > 0:
         q_ref.ConcatenateInTime(PiecewisePolynomial.ZeroOrderHold([T, T + hold + 2 * eps],
                                                                   np.stack([q[-1], q[-1]], axis=1)))
-    v_ref = q_ref.derivative(1)
+    return q_ref, q_ref.derivative(1), tau_ff
 
-    from models.scara.plant import build_arm_plant
 
-    builder, plant, _, peg = build_arm_plant(config, time_step=options.time_step, mass_scale=options.mass_scale)
-    from pydrake.systems.primitives import Multiplexer
+def _add_tracking_controller(builder, plant, config, q0, bandwidth: float, q_ref, v_ref, tau_ff) -> None:
+    """Wire ``tau = tau_ff + Kp (q_ref - q) + Kd (qdot_ref - qdot)`` into the plant's actuation input.
+
+    The gains put every joint's PD loop at ``bandwidth`` (rad/s), critically damped, with the joint
+    inertia the diagonal of the mass matrix at ``q0``.
+    """
+    from pydrake.systems.controllers import PidController
+    from pydrake.systems.primitives import Adder, Multiplexer, TrajectorySource
 
     from models.scara.kinematics import mass_matrix
 
-    M0 = mass_matrix(config, q[0])
-    w = options.bandwidth
-    kp = np.diag(M0) * w * w
-    kd = 2.0 * np.diag(M0) * w
+    m_diag = np.diag(mass_matrix(config, q0))
+    kp = m_diag * bandwidth * bandwidth
+    kd = 2.0 * m_diag * bandwidth
     pid = builder.AddSystem(PidController(kp, np.zeros(3), kd))
     q_src = builder.AddSystem(TrajectorySource(q_ref))
     v_src = builder.AddSystem(TrajectorySource(v_ref))
@@ -226,12 +254,23 @@ def replay_trajectory(t, q, qd, tau, *, config=None, options: ReplayOptions | No
     builder.Connect(pid.get_output_port_control(), adder.get_input_port(0))
     builder.Connect(ff_src.get_output_port(), adder.get_input_port(1))
     builder.Connect(adder.get_output_port(), plant.get_actuation_input_port())
-    diagram = builder.Build()
+
+
+def _simulate(diagram, plant, q0, qd0, end_time: float):
+    """Run ``diagram`` from ``(q0, qd0)`` to ``end_time``, recording at every step.
+
+    Returns
+    -------
+    times (m,), q (m, 3), the largest contact force (N) at each step, whether any contact occurred,
+    and the wall-clock seconds of the simulation.
+    """
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import EventStatus
+
     simulator = Simulator(diagram)
-    context = simulator.get_mutable_context()
-    plant_context = plant.GetMyMutableContextFromRoot(context)
-    plant.SetPositions(plant_context, q[0])
-    plant.SetVelocities(plant_context, qd[0])
+    plant_context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    plant.SetPositions(plant_context, q0)
+    plant.SetVelocities(plant_context, qd0)
 
     times, qs, forces, contact = [], [], [], [False]
     contact_port = plant.get_contact_results_output_port()
@@ -246,33 +285,23 @@ def replay_trajectory(t, q, qd, tau, *, config=None, options: ReplayOptions | No
             contact[0] = True
             f = max(f, float(np.linalg.norm(results.point_pair_contact_info(i).contact_force())))
         forces.append(f)
-        from pydrake.systems.framework import EventStatus
-
         return EventStatus.Succeeded()
 
     simulator.set_monitor(record)
     start = time.perf_counter()
     simulator.Initialize()
-    simulator.AdvanceTo(T + hold)
-    sim_seconds = time.perf_counter() - start
-
-    times = np.asarray(times)
-    qs = np.asarray(qs)
-    peg_path = peg_positions(config, qs)
-    ref = peg_positions(config, np.stack([q_ref.value(min(s, T + hold)).ravel() for s in times]))
-    dev = np.linalg.norm(peg_path - ref, axis=1)
-    clearance = peg_clearance(config, peg_path)
-    final = peg_positions(config, q[-1])[0]
-    return ReplayResult(
-        max_deviation=float(dev.max()), min_clearance=float(clearance.min()), contact=bool(contact[0]),
-        max_contact_force=float(max(forces) if forces else 0.0),
-        final_error=float(np.linalg.norm(peg_path[-1] - final)), t=times, q=qs, peg_path=peg_path,
-        options=options, sim_seconds=sim_seconds)
+    simulator.AdvanceTo(end_time)
+    return np.asarray(times), np.asarray(qs), forces, bool(contact[0]), time.perf_counter() - start
 
 
-def validate_in_drake(result, *, config=None, options: ReplayOptions | None = None) -> ReplayResult:
+def replay_refinement(result, *, config=None, options: ReplayOptions | None = None) -> ReplayResult:
     """Replay a :class:`planner.refine.RefineResult` (anything with ``t, q, qd, tau``) in Drake.
 
     A refinement is valid only when ``ReplayResult.contact`` is False.
     """
     return replay_trajectory(result.t, result.q, result.qd, result.tau, config=config, options=options)
+
+
+# Deprecated: the old name, kept (outside ``__all__``) because planner.refine.validate_in_drake imports it;
+# the public name ``validate_in_drake`` belongs to planner.refine.
+validate_in_drake = replay_refinement
