@@ -132,7 +132,7 @@ def descending_policy(indptr, indices, data, cost, m, allowed, live, terminal, l
 
 
 @nb.njit(**_OPTS)
-def _row_sizes(indptr, indices, m, allowed, new_id, work):
+def row_sizes(indptr, indices, m, allowed, new_id, work):
     """Off-diagonal non-terminal entries per work row (0 for disallowed rows)."""
     k = work.size
     size = np.zeros(k * m, dtype=np.int64)
@@ -178,7 +178,7 @@ def _fill_row(indptr, indices, data, cost, r, s, new_id, out_idx, out_dat, f):
 
 
 @nb.njit(**_OPTS)
-def work_rows(indptr, indices, data, cost, m, allowed, new_id, work, width):
+def work_rows(indptr, indices, data, cost, m, allowed, new_id, work, width, size):
     """The work states' rows in sweep order, columns renumbered, self loops solved for, terminal columns dropped.
 
     ``new_id[j]`` is the sweep position of work state ``j`` (-1 for terminal
@@ -191,10 +191,9 @@ def work_rows(indptr, indices, data, cost, m, allowed, new_id, work, width):
 
     ``width > 0``: ELL layout, every row padded to ``width`` entries (padding:
     probability 0 on the row's own state), ``wptr`` is ``q * width``.
-    ``width == 0``: CSR layout.
+    ``width == 0``: CSR layout. ``size`` is :func:`row_sizes`.
     """
     k = work.size
-    size = _row_sizes(indptr, indices, m, allowed, new_id, work)
     wptr = np.zeros(k * m + 1, dtype=np.int64)
     for q in range(k * m):
         wptr[q + 1] = wptr[q] + (width if width > 0 else size[q])
@@ -219,11 +218,6 @@ def work_rows(indptr, indices, data, cost, m, allowed, new_id, work, width):
     return wptr, widx, wdat, wcost, wexit
 
 
-@nb.njit(**_OPTS)
-def row_width(indptr, indices, m, allowed, new_id, work):
-    """Largest and total number of entries of the work rows."""
-    size = _row_sizes(indptr, indices, m, allowed, new_id, work)
-    return size.max() if size.size else 0, size.sum()
 
 
 @nb.njit(**_OPTS)

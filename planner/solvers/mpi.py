@@ -108,12 +108,13 @@ class _Rows:
     """The work rows in one layout, with the sweep kernels bound to it."""
 
     def __init__(self, K, P, cost, m, allowed, new_id, work):
-        width, total = K.row_width(P.indptr, P.indices, m, allowed, new_id, work)
+        size = K.row_sizes(P.indptr, P.indices, m, allowed, new_id, work)
+        width, total = (int(size.max()), int(size.sum())) if size.size else (0, 0)
         # ELL (fixed trip counts: no mispredicted loop exits) unless padding would cost much memory.
         self.width = int(width) if work.size and width > 0 and width * work.size * m <= 1.5 * total + work.size * m else 0
         self.K, self.m = K, m
         self.wptr, self.widx, self.wdat, self.wcost, self.wexit = K.work_rows(
-            P.indptr, P.indices, P.data, cost, m, allowed, new_id, work, self.width)
+            P.indptr, P.indices, P.data, cost, m, allowed, new_id, work, self.width, size)
         # Evaluation sweeps pipelined over blocks of at least the band: same result, rows read once per group.
         self.block = max(int(K.band(self.wptr, self.widx, m)) + 1, 512) if self.width else 0
 
