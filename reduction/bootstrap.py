@@ -48,13 +48,14 @@ Rows without samples, terminal rows and blocks whose every row lacks samples
 keep their stored rows (no noise). A block whose members disagree on the
 terminal flag cannot be lumpable: :func:`loss_test` rejects it outright.
 
-**Enabled controls** (issue 16, ``U(i)``): a control not enabled at a state
-carries no samples there, so its rows take no part in the pooling; a block
-whose members enable different control sets is not a state of a reduced
-model with one control set per state and is rejected like a terminal-flag
-difference, before any bootstrap (today's models enable every control and
-encode a blocked one as a costly self loop, e.g. the SCARA's alpha end
-levels; such a control's pooled cost simply stays high).
+**Enabled controls** (issue 16, ``U(i)``, ``model.enabled``): a control not
+enabled at a state carries no samples there, so its rows take no part in the
+pooling; a block whose members enable different control sets is not a state
+of a reduced model with one control set per state and is rejected like a
+terminal-flag difference, before any bootstrap (``reason="enabled"``). The
+extracted models so far enable every control and encode a blocked one as a
+costly self loop (the SCARA's alpha end levels, cost 100): the median pooled
+cost keeps such a control's cost where most members have it.
 
 Example
 -------
@@ -125,7 +126,7 @@ class LossTest:
     n_boot : int
     null_losses : float array, shape (n_boot,)
     reason : str
-        ``""``, or why the test was not run (``"terminal"``).
+        ``""``, or why the test was not run (``"terminal"``, ``"enabled"``).
     loss_mean, bound_mean, p_mean : float
         The same for ``L_mean`` (mean over the live states).
     null_means : float array, shape (n_boot,)
@@ -340,6 +341,13 @@ def run_loss_test(model: TransitionModel, part: Partition, options: LossTestOpti
     if np.any(np.bincount(block, weights=term, minlength=nb) % size):
         return LossTest(False, float("inf"), -1, float("nan"), 0.0, options.level, 0, np.zeros(0), "terminal",
                         null_means=np.zeros(0))
+    if not model.all_enabled:
+        en = np.asarray(model.enabled)
+        first = np.full(nb, -1, dtype=np.int64)
+        first[block[::-1]] = np.arange(model.n_states)[::-1]
+        if np.any(en != en[first[block]]):
+            return LossTest(False, float("inf"), -1, float("nan"), 0.0, options.level, 0, np.zeros(0), "enabled",
+                            null_means=np.zeros(0))
     loss, loss_mean, worst = _pipeline_loss(model, part, solve, J_star)
     parts = _null_parts(model, block)
     M0 = model.replace(P=parts.P(parts.pooled_q()), cost=parts.cost)

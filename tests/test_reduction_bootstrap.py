@@ -228,3 +228,17 @@ def test_public_names_unique_and_functions_short():
                 assert node.end_lineno - node.lineno < 100, (f.name, node.name)
     planner_learning = importlib.import_module("planner.learning")
     assert not set(reduction.__all__) & set(planner_learning.__all__)
+
+
+def test_blocks_with_different_enabled_controls_are_rejected():
+    m = sampled_maze(0)
+    en = np.ones((m.n_states, m.n_actions), dtype=bool)
+    z = m.grid.axis("z0")
+    i = int(np.flatnonzero((m.state_index[:, z] == 1) & ~m.terminal)[0])
+    en[i, 0] = False
+    P, C = m.P.tolil(), m.counts.tolil()
+    P[i * m.n_actions] = 0
+    C[i * m.n_actions] = 0
+    restricted = m.replace(P=P.tocsr(), counts=C.tocsr(), enabled=en)
+    t = loss_test(restricted, drop="z0", options=LossTestOptions(n_boot=39, level=0.1))
+    assert not t and t.reason == "enabled"
