@@ -183,7 +183,7 @@ def replay_trajectory(t, q, qd, tau, *, config=None, options: ReplayOptions | No
 
     from models.scara.plant import build_arm_plant
 
-    builder, plant, _, peg = build_arm_plant(config, time_step=options.time_step, mass_scale=options.mass_scale)
+    builder, plant, _, _ = build_arm_plant(config, time_step=options.time_step, mass_scale=options.mass_scale)
     _add_tracking_controller(builder, plant, config, q[0], options.bandwidth, q_ref, v_ref, tau_ff)
     times, qs, forces, contact, sim_seconds = _simulate(builder.Build(), plant, q[0], qd[0], T + options.hold_time)
 
