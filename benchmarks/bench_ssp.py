@@ -1,7 +1,8 @@
 """Exact SSP solve time against the number of states, side by side with Storm, mdptoolbox, networkx, scipy.
 
 Test beds: 2-D braided grid mazes (``models.maze.grid_maze``, wall density 0.3, seed 0), deterministic and
-with each slip of ``--slips`` (default 0.1 0.2 0.3). For each size and kind, one run of:
+with each slip of ``--slips`` (default 0.1 0.2 0.3; above 1e5 states only those in ``--large-slips``,
+default 0.2). For each size and kind, one run of:
 
 * ``stmplan solve``   -- ``planner.solvers.solve(model)``: graph search for deterministic mazes, modified
   policy iteration (compiled sweeps, exact end) for slip mazes; everything from the ``TransitionModel`` on
@@ -286,6 +287,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="sizes 1e3 and 1e4 only")
     ap.add_argument("--slips", type=float, nargs="+", default=[0.1, 0.2, 0.3], help="slip probabilities (> 0)")
     ap.add_argument("--slip-max", type=int, default=10_000_000, help="largest slip maze")
+    ap.add_argument("--large-slips", type=float, nargs="+", default=[0.2],
+                    help="the slips run above 1e5 states (Storm's value iteration takes about a minute per method "
+                         "at 1e6)")
     ap.add_argument("--pi-max", type=int, default=100_000, help="largest slip maze for our policy iteration")
     ap.add_argument("--vi-max", type=int, default=10_000, help="largest maze for our value iteration")
     ap.add_argument("--networkx-max", type=int, default=1_000_000)
@@ -300,7 +304,7 @@ def main(argv=None) -> int:
     for n in sizes:
         rows += rows_for(n, 0.0, args)
         if n <= args.slip_max:
-            for slip in args.slips:
+            for slip in (args.slips if n <= 100_000 else [p for p in args.slips if p in args.large_slips]):
                 rows += rows_for(n, slip, args)
     print(table(rows))
     print()

@@ -12,7 +12,7 @@ from stormpy import environments as senv
 
 from models.export import to_stormpy
 from models.maze import grid_maze
-from planner.solvers import GraphOptions, ValueIterationOptions, solve
+from planner.solvers import GraphOptions, ModifiedPolicyIterationOptions, ValueIterationOptions, solve
 
 PROPERTY = 'Rmin=? [F "goal"]'
 
@@ -27,7 +27,9 @@ def storm_rmin(model, method: str = "POLICY_ITERATION", precision: float = 1e-12
     return np.array(res.get_value_vector(), dtype=float)
 
 
-METHODS = [("graph", None), ("graph", GraphOptions(backend="networkx")), ("policy_iteration", None),
+METHODS = [("graph", None), ("graph", GraphOptions(backend="networkx")),
+           ("modified_policy_iteration", None), ("modified_policy_iteration", ModifiedPolicyIterationOptions(sound=True)),
+           ("policy_iteration", None),
            ("value_iteration", ValueIterationOptions(tol=1e-13)),
            ("value_iteration", ValueIterationOptions(sweep="gauss_seidel", tol=1e-13))]
 
@@ -65,6 +67,15 @@ def test_storm_trap_and_hopeless_states():
         assert_matches_storm(m, solve(m, meth, options=opt).J, storm)
 
 
+def assert_bounds_bracket(model, storm):
+    r = solve(model, options=ModifiedPolicyIterationOptions(sound=True))
+    assert np.array_equal(np.isinf(r.lower), np.isinf(storm)) and np.array_equal(np.isinf(r.upper), np.isinf(storm))
+    fin = np.isfinite(storm)
+    # Storm's policy iteration at precision 1e-12 is exact up to rounding: the certified bounds bracket it.
+    slack = 1e-11 * (1 + np.abs(storm[fin]))
+    assert np.all(r.lower[fin] <= storm[fin] + slack) and np.all(storm[fin] <= r.upper[fin] + slack)
+
+
 def params(stochastic: bool):
     return st.fixed_dictionaries({
         "seed": st.integers(0, 2**31), "n_states": st.integers(2, 8), "n_actions": st.integers(1, 3),
@@ -88,6 +99,8 @@ def test_storm_agrees_on_random_stochastic_ssps(p):
     storm = storm_rmin(m)
     for meth, opt in METHODS[2:]:
         assert_matches_storm(m, solve(m, meth, options=opt).J, storm)
+    assert solve(m).method == ("graph" if m.is_deterministic else "modified_policy_iteration")
+    assert_bounds_bracket(m, storm)
 
 
 @pytest.mark.parametrize("slip", [0.0, 0.25])
@@ -95,3 +108,6 @@ def test_storm_agrees_on_grid_mazes(slip):
     m = grid_maze((6, 5), slip=slip, wall_density=0.6, irrelevant=(2,), seed=11)
     storm = storm_rmin(m, "TOPOLOGICAL")
     assert_matches_storm(m, solve(m).J, storm)
+    if slip:
+        assert_bounds_bracket(m, storm)
+

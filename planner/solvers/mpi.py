@@ -273,9 +273,10 @@ def _certified_bounds(K, rows: _Rows, J: np.ndarray, mu: np.ndarray) -> tuple[np
     ``J* <= J^mu <= U``. For ``L = (1 - a) J``: ``Q_u(L) = a c_u + (1 - a) Q_u(J)``,
     which is ``>= L`` once ``a c_u >= (1 - a) (J - Q_u(J))``; similarly for
     ``U``. ``a`` and ``b`` start from the residuals and grow tenfold until the
-    check passes (it is computed in doubles, like Storm's sound methods); if it
-    never does (zero-cost actions with ``Q_u(J) < J`` by rounding), that bound
-    falls back to ``0`` (lower) or ``inf`` (upper).
+    check passes (it is computed in doubles, like Storm's sound methods). With
+    zero-cost actions the scaling cannot absorb a residual; then ``J -/+ eta h``
+    with ``h`` the policy's expected number of steps is tried the same way, and
+    a bound that still fails falls back to ``0`` (lower) or ``inf`` (upper).
     """
     res, res_mu = rows.check(J, mu)
     finite = rows.wcost[np.isfinite(rows.wcost)]
@@ -295,6 +296,24 @@ def _certified_bounds(K, rows: _Rows, J: np.ndarray, mu: np.ndarray) -> tuple[np
         if lower is not None and upper is not None:
             break
         a, b = 10.0 * a, 10.0 * b
+    if lower is None or upper is None:
+        # Zero-cost actions: shift by the policy's expected (scaled) number of steps h = 1 + P_mu h instead,
+        # T_mu (J + eta h) = T_mu J + eta (h - 1), which absorbs a residual up to eta.
+        pptr, pidx, pdat, _ = rows.policy(mu)
+        h = np.ones_like(J)
+        rows.evaluate((pptr, pidx, pdat, np.ones_like(J)), h, 1_000_000, 1e-6 * (1.0 + float(np.max(h))), 1.0)
+        eta = 2.0 * base
+        for _ in range(12):
+            L = np.maximum(J - eta * h, 0.0) if lower is None else lower
+            U = J + eta * h if upper is None else upper
+            low, up = K.bound_checks(rows.wptr, rows.widx, rows.wdat, rows.wcost, rows.m, L, U, mu)
+            if lower is None and low >= 0.0:
+                lower = L
+            if upper is None and up <= 0.0:
+                upper = U
+            if lower is not None and upper is not None:
+                break
+            eta *= 10.0
     if lower is None:
         lower = np.zeros_like(J)
     if upper is None:
