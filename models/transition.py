@@ -135,6 +135,7 @@ class TransitionModel:
     meta: Mapping[str, Any] = field(default_factory=dict)
     enabled: np.ndarray | None = None
     _cell_order: np.ndarray = field(init=False, repr=False)
+    _all_enabled: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.grid, StateGrid):
@@ -203,6 +204,7 @@ class TransitionModel:
             if not enabled.all():
                 cost = np.where(enabled, cost, 0.0)  # the cost of a disabled action is ignored
         object.__setattr__(self, "enabled", _readonly(enabled))
+        object.__setattr__(self, "_all_enabled", bool(enabled.all()))
         object.__setattr__(self, "cost", _readonly(cost))
         object.__setattr__(self, "terminal", _readonly(terminal))
         if self.counts is not None:
@@ -324,7 +326,7 @@ class TransitionModel:
     @property
     def all_enabled(self) -> bool:
         """Whether every action is enabled in every state (no state-dependent control sets)."""
-        return bool(self.enabled.all())
+        return self._all_enabled
 
     def state_label(self, i: int) -> str:
         """``(name=value, ...)`` of state ``i`` for messages."""
