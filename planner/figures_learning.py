@@ -133,6 +133,15 @@ def plot_ratio_vs_n(result, path, *, title: str | None = None, mark: float = 30.
     ax.axhline(mark, ls="--", color="0.55", lw=0.9, label=f"paper: about {mark:g}")
     ax.set_xscale("log")
     ax.set_yscale("log")
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_formatter(ScalarFormatter())
+        axis.set_minor_formatter(NullFormatter())
+    ax.set_xticks(sorted({float(v) for v in n}) or [1.0])
+    y_lo, y_hi = ax.get_ylim()
+    ax.set_yticks([v for v in (1, 2, 3, 5, 10, 20, 30, 50, 100, 200, 300, 500, 1000) if y_lo <= v <= y_hi])
+    ax.set_ylim(y_lo, y_hi)
     ax.set_xlabel("state ratio N = states 9-D / cells 4-D")
     ax.set_ylabel("episodes 9-D / episodes 4-D")
     levels = ", ".join(str(r["levels"]) for r in rows)
