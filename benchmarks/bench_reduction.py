@@ -19,6 +19,7 @@ Usage::
     python benchmarks/bench_reduction.py            # all sizes
     python benchmarks/bench_reduction.py --quick    # up to 1e4 states
     python benchmarks/bench_reduction.py --repeat 5 # best of 5 (default 3) on both sides
+    python benchmarks/bench_reduction.py --quick --sampled k8_s0.npz k8_s1.npz k16_s0.npz   # + sampled models
 """
 
 from __future__ import annotations
@@ -70,10 +71,16 @@ def main(argv=None) -> int:
     ap.add_argument("--no-storm", action="store_true", help="skip Storm")
     ap.add_argument("--no-certificate", action="store_true",
                     help="verify by solving the full model and evaluating the lifted policy (the paper's check)")
+    ap.add_argument("--sampled", nargs="*", default=(), metavar="MODEL",
+                    help="also run the statistical search (bootstrap loss test) on these sampled model files, e.g. "
+                         "K=8 SCARA models from `stmplan extract scara --samples 8 --seed S -o k8_sS.npz`")
     args = ap.parse_args(argv)
 
     from models.maze import grid_maze
     from reduction import search
+
+    if args.sampled:
+        sampled(args.sampled)
 
     print(f"machine: {platform.machine()} {os.cpu_count()} cores, {platform.processor() or 'cpu?'}, "
           f"python {platform.python_version()}, numpy {np.__version__}, load average {os.getloadavg()[0]:.1f}")
@@ -108,6 +115,25 @@ def main(argv=None) -> int:
             del smodel, q
         print("| " + " | ".join(str(x) for x in row) + " |", flush=True)
     return 0
+
+
+def sampled(paths) -> None:
+    """The statistical search on sampled models: the kept coordinates and the loss test beside its bounds."""
+    from models import load_model
+    from reduction import search
+
+    print("| model | K | states | kept | reduced | L (bound, p) | L_mean (bound, p) | verified | search s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for path in paths:
+        model = load_model(path)
+        rep = search(model)
+        t = rep.loss_test
+        loss = "-" if t is None else f"{t.loss:.3f} ({t.bound:.3f}, {t.p_value:.3f})"
+        mean = "-" if t is None else f"{t.loss_mean:.4f} ({t.bound_mean:.4f}, {t.p_mean:.3f})"
+        print(f"| {os.path.basename(str(path))} | {model.meta.get('samples', '?')} | {model.n_states} "
+              f"| {','.join(rep.kept)} | {rep.n_states_reduced} | {loss} | {mean} | {rep.verified} "
+              f"| {rep.seconds:.2f} |", flush=True)
+    print()
 
 
 if __name__ == "__main__":
