@@ -86,13 +86,17 @@ def prob1e(indptr, indices, rptr, rrow, m, terminal):
     allowed = np.ones(nrows, dtype=np.bool_)
     k = _backward_bfs(rptr, rrow, m, terminal, allowed, live, order, level)
     while True:
+        dropped = False
         for r in range(nrows):
-            ok = True
+            if not allowed[r]:
+                continue
             for e in range(indptr[r], indptr[r + 1]):
                 if not live[indices[e]]:
-                    ok = False
+                    allowed[r] = False
+                    dropped = True
                     break
-            allowed[r] = ok
+        if not dropped:  # the same rows as the last search: the same set
+            break
         before = k
         k = _backward_bfs(rptr, rrow, m, terminal, allowed, live, order, level)
         if k == before:  # the new set is a subset of the old one: same size, same set, same allowed rows
