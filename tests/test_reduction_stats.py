@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from test_reduction_beds import planted_model, sample_counts
 
-from reduction import check_invariance, reduce_model, search
+from reduction import LossTestOptions, check_invariance, reduce_model, search
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +62,7 @@ def test_search_on_few_samples_keeps_the_planted_drop(truth):
     # 4 samples per row: the pooled policy misses the noisy full optimum, by no more than the noise explains
     for r in range(5):
         sampled = sample_counts(truth, 4, np.random.default_rng([9, r]))
-        rep = search(sampled)
+        rep = search(sampled, loss_test=LossTestOptions(n_boot=79, seed=r))
         assert rep.dropped == ("c2",), rep.table()
         chosen = next(c for c in rep.candidates if c.dropped == ("c2",))
         assert chosen.invariant and chosen.verified and rep.verified, rep.table()
