@@ -421,3 +421,30 @@ def test_mpi_options_validate():
         solve(grid_maze((3, 3), slip=0.1), "modified_policy_iteration", options=PolicyIterationOptions())
     capped = modified_policy_iteration(grid_maze((8, 8), slip=0.2), ModifiedPolicyIterationOptions(max_rounds=1))
     assert capped.stats.iterations == 1 and not capped.stats.converged
+
+
+def test_pipelined_evaluation_sweeps_equal_plain_gauss_seidel():
+    # The pipelined kernel runs several sweeps one block apart; with blocks >= the band it must reproduce
+    # plain Gauss-Seidel sweeps bit for bit.
+    from planner.solvers import _ssp_kernels as K
+    from planner.solvers.mpi import _Rows
+
+    m = grid_maze((40, 40), slip=0.2, seed=1)
+    P, n, nA = m.P, m.n_states, m.n_actions
+    T = np.asarray(m.terminal)
+    cost = np.asarray(m.cost).reshape(-1)
+    rrow = np.empty(P.nnz, dtype=np.int32)
+    rptr = K.reverse_entries(P.indptr, P.indices, n, nA, rrow)
+    live, allowed, order, level = K.prob1e(P.indptr, P.indices, rptr, rrow, nA, T)
+    mu0 = K.descending_policy(P.indptr, P.indices, P.data, cost, nA, allowed, live, T, level)
+    work = order[~T[order]]
+    new_id = np.full(n, -1, dtype=np.int64)
+    new_id[work] = np.arange(work.size)
+    rows = _Rows(K, P, cost, nA, allowed, new_id, work)
+    assert rows.width == 4 and rows.block < work.size // 2
+    _, pidx, pdat, g = rows.policy(mu0[work])
+    J0 = level[work].astype(float)
+    a, b = J0.copy(), J0.copy()
+    K.policy_sweeps_ell(pidx, pdat, g, rows.width, a, 21, 0.0, 1.0)
+    K.policy_sweeps_ell_blocked(pidx, pdat, g, rows.width, b, 21, 0.0, 1.0, int(K.band(rows.wptr, rows.widx, nA)) + 1, 8)
+    assert np.array_equal(a, b)

@@ -368,11 +368,15 @@ def policy_sweeps_ell(pidx, pdat, g, width, J, n_sweeps, tol, omega):
     while done < n_sweeps:
         change = 0.0
         for s in range(k):
-            acc = 0.0
-            b = s * width
-            for w in range(width):
-                acc += pdat[b + w] * J[pidx[b + w]]
-            acc += g[s]
+            base = s * width
+            acc = g[s]
+            acc2 = 0.0  # two chains, as in the pipelined kernel (same result bit for bit)
+            for w in range(0, width - 1, 2):
+                acc += pdat[base + w] * J[pidx[base + w]]
+                acc2 += pdat[base + w + 1] * J[pidx[base + w + 1]]
+            if width % 2:
+                acc += pdat[base + width - 1] * J[pidx[base + width - 1]]
+            acc += acc2
             d = omega * (acc - J[s])
             J[s] += d
             d = abs(d)
