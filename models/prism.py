@@ -163,6 +163,102 @@ def _command_names(program) -> dict[int, str]:
     return names
 
 
+def _check_goal_and_reward(model, goal: str, reward: str | None) -> str:
+    """The reward model's name (the only one when ``reward`` is None); ModelError for unknown names."""
+    labels = sorted(str(x) for x in model.labeling.get_labels())
+    if not model.labeling.contains_label(goal):
+        raise ModelError(f"goal label {goal!r} is not in the model; its labels are {labels}")
+    rewards = sorted(model.reward_models.keys())
+    if reward is None:
+        if len(rewards) != 1:
+            raise ModelError(f"the model has {len(rewards)} reward models {rewards}; choose one with --reward"
+                             if rewards else "the model has no reward model to use as the cost")
+        reward = rewards[0]
+    if reward not in model.reward_models:
+        raise ModelError(f"reward model {reward!r} is not in the model; its reward models are {rewards}")
+    return reward
+
+
+def _grid_and_cells(program, model, variables) -> tuple[StateGrid, np.ndarray]:
+    """The PRISM variables as a grid, and each state's valuation as its cell."""
+    n = int(model.nr_states)
+    sv = model.state_valuations
+    coords, index = [], np.empty((n, len(variables)), dtype=np.int64)
+    for k, (name, var, lo, hi) in enumerate(variables):
+        if var.has_boolean_type():
+            vals = np.asarray(sv.get_boolean_values(var), dtype=np.int64)
+        else:
+            vals = np.asarray(sv.get_int64_values(var), dtype=np.int64)
+        if vals.size and (vals.min() < lo or vals.max() > hi):
+            raise ModelError(f"variable {name!r} takes values outside its range {lo}..{hi}")
+        coords.append(Coordinate(name, tuple(float(v) for v in range(lo, hi + 1))))
+        index[:, k] = vals - lo
+    span = float(np.prod([float(c.size) for c in coords]))
+    if span >= 2.0**62:
+        raise ModelError(f"the variables' ranges span {span:.3g} cells, too many")
+    grid = StateGrid(tuple(coords))
+    return grid, grid.ravel(index)
+
+
+def _action_names(program, model, starts: np.ndarray) -> tuple[list[str], np.ndarray]:
+    """Control names and the control of every Storm choice (row), see the module docstring."""
+    n, n_rows = starts.size - 1, int(starts[-1])
+    if model.model_type.name == "DTMC":
+        return ["step"], np.zeros(n_rows, dtype=np.int64)
+    cl = model.choice_labeling if model.has_choice_labeling() else None
+    co = model.choice_origins if model.has_choice_origins() else None
+    cmd = _command_names(program) if co is not None else {}
+    names, ids = [], {}
+    action_of_row = np.empty(n_rows, dtype=np.int64)
+    for i in range(n):
+        seen: dict[str, int] = {}
+        for pos, r in enumerate(range(starts[i], starts[i + 1])):
+            lab = sorted(cl.get_labels_of_choice(r)) if cl is not None else []
+            if lab:
+                name = "+".join(lab)
+            else:
+                origin = sorted(cmd[int(c)] for c in co.get_command_set(r)) if co is not None else []
+                name = "+".join(origin) if origin else f"choice{pos}"
+            seen[name] = seen.get(name, 0) + 1
+            if seen[name] > 1:
+                name = f"{name}#{seen[name]}"
+            if name not in ids:
+                ids[name] = len(names)
+                names.append(name)
+            action_of_row[r] = ids[name]
+    return names, action_of_row
+
+
+def _entries(matrix) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(row, column, value)`` of every entry of a Storm sparse matrix."""
+    rows, cols, vals = [], [], []
+    for r in range(int(matrix.nr_rows)):
+        for e in matrix.get_row(r):
+            rows.append(r)
+            cols.append(e.column)
+            vals.append(e.value)
+    return (np.asarray(rows, dtype=np.int64), np.asarray(cols, dtype=np.int64), np.asarray(vals, dtype=np.float64))
+
+
+def _choice_cost(model, reward: str, state_of_row: np.ndarray, P_rows: sp.csr_matrix) -> np.ndarray:
+    """Expected reward of every choice: state reward + state-action reward + expected transition reward."""
+    rm = model.reward_models[reward]
+    c_row = np.zeros(P_rows.shape[0])
+    if rm.has_state_rewards:
+        c_row += np.asarray(rm.state_rewards, dtype=np.float64)[state_of_row]
+    if rm.has_state_action_rewards:
+        c_row += np.asarray(rm.state_action_rewards, dtype=np.float64)
+    if rm.has_transition_rewards:  # sum_j p_ij r_ij
+        r, c, v = _entries(rm.transition_rewards)
+        R = sp.csr_matrix((v, (r, c)), shape=P_rows.shape)
+        c_row += np.asarray(P_rows.multiply(R).sum(axis=1)).ravel()
+    if np.any(c_row < 0):
+        r = int(np.flatnonzero(c_row < 0)[0])
+        raise ModelError(f"reward model {reward!r} gives a negative reward {float(c_row[r])!r} in state "
+                         f"{int(state_of_row[r])}; costs must be non-negative")
+    return c_row
+
+
 def from_storm(program, model, *, goal: str, reward: str | None = None, source: str | None = None,
                constants: str | None = None) -> TransitionModel:
     """Translate a Storm model built by :func:`build_storm_model` (see the module docstring).
@@ -187,130 +283,39 @@ def from_storm(program, model, *, goal: str, reward: str | None = None, source: 
     kind = model.model_type.name
     if kind not in ("MDP", "DTMC"):
         raise ModelError(f"the model is a {kind}; stmplan imports only MDPs and DTMCs")
-    labels = sorted(str(x) for x in model.labeling.get_labels())
-    if not model.labeling.contains_label(goal):
-        raise ModelError(f"goal label {goal!r} is not in the model; its labels are {labels}")
-    rewards = sorted(model.reward_models.keys())
-    if reward is None:
-        if len(rewards) != 1:
-            raise ModelError(f"the model has {len(rewards)} reward models {rewards}; choose one with --reward"
-                             if rewards else "the model has no reward model to use as the cost")
-        reward = rewards[0]
-    if reward not in model.reward_models:
-        raise ModelError(f"reward model {reward!r} is not in the model; its reward models are {rewards}")
-
-    n = int(model.nr_states)
-    tm = model.transition_matrix
-    n_rows = int(tm.nr_rows)
-    # ---- coordinates and cells
+    reward = _check_goal_and_reward(model, goal, reward)
     variables = _variables(program)
     if not variables:
         raise ModelError("the model has no variables")
-    sv = model.state_valuations
-    coords, index = [], np.empty((n, len(variables)), dtype=np.int64)
-    for k, (name, var, lo, hi) in enumerate(variables):
-        if var.has_boolean_type():
-            vals = np.asarray(sv.get_boolean_values(var), dtype=np.int64)
-        else:
-            vals = np.asarray(sv.get_int64_values(var), dtype=np.int64)
-        if vals.size and (vals.min() < lo or vals.max() > hi):
-            raise ModelError(f"variable {name!r} takes values outside its range {lo}..{hi}")
-        coords.append(Coordinate(name, tuple(float(v) for v in range(lo, hi + 1))))
-        index[:, k] = vals - lo
-    grid = StateGrid(tuple(coords))
-    if np.prod([float(c.size) for c in coords]) >= 2.0**62:
-        raise ModelError(f"the variables' ranges span {np.prod([float(c.size) for c in coords]):.3g} cells, too many")
-    cells = grid.ravel(index)
-
-    # ---- choices -> action names
-    starts = np.array([tm.get_row_group_start(i) for i in range(n)] + [n_rows], dtype=np.int64)
-    if kind == "DTMC":
-        names = ["step"]
-        action_of_row = np.zeros(n_rows, dtype=np.int64)
-    else:
-        cl = model.choice_labeling if model.has_choice_labeling() else None
-        co = model.choice_origins if model.has_choice_origins() else None
-        cmd = _command_names(program) if co is not None else {}
-        names, ids = [], {}
-        action_of_row = np.empty(n_rows, dtype=np.int64)
-        for i in range(n):
-            seen: dict[str, int] = {}
-            for pos, r in enumerate(range(starts[i], starts[i + 1])):
-                lab = sorted(cl.get_labels_of_choice(r)) if cl is not None else []
-                if lab:
-                    name = "+".join(lab)
-                else:
-                    origin = sorted(cmd[int(c)] for c in co.get_command_set(r)) if co is not None else []
-                    name = "+".join(origin) if origin else f"choice{pos}"
-                seen[name] = seen.get(name, 0) + 1
-                if seen[name] > 1:
-                    name = f"{name}#{seen[name]}"
-                if name not in ids:
-                    ids[name] = len(names)
-                    names.append(name)
-                action_of_row[r] = ids[name]
+    grid, cells = _grid_and_cells(program, model, variables)
+    n, tm = int(model.nr_states), model.transition_matrix
+    starts = np.array([tm.get_row_group_start(i) for i in range(n)] + [int(tm.nr_rows)], dtype=np.int64)
+    names, action_of_row = _action_names(program, model, starts)
     m = len(names)
     state_of_row = np.repeat(np.arange(n, dtype=np.int64), np.diff(starts))
-    target = state_of_row * m + action_of_row
-
-    # ---- transitions and cost
-    rows, cols, probs = [], [], []
-    for r in range(n_rows):
-        for e in tm.get_row(r):
-            rows.append(r)
-            cols.append(e.column)
-            probs.append(e.value)
-    rows = np.asarray(rows, dtype=np.int64)
-    cols = np.asarray(cols, dtype=np.int64)
-    probs = np.asarray(probs, dtype=np.float64)
-    rm = model.reward_models[reward]
-    c_row = np.zeros(n_rows)
-    if rm.has_state_rewards:
-        c_row += np.asarray(rm.state_rewards, dtype=np.float64)[state_of_row]
-    if rm.has_state_action_rewards:
-        c_row += np.asarray(rm.state_action_rewards, dtype=np.float64)
-    if rm.has_transition_rewards:  # expected transition reward sum_j p_ij r_ij of each choice
-        tr_r, tr_c, tr_v = [], [], []
-        for r, row in enumerate(rm.transition_rewards):
-            for e in row:
-                tr_r.append(r)
-                tr_c.append(e.column)
-                tr_v.append(e.value)
-        R = sp.csr_matrix((tr_v, (tr_r, tr_c)), shape=(n_rows, n))
-        Pr = sp.csr_matrix((probs, (rows, cols)), shape=(n_rows, n))
-        c_row += np.asarray(Pr.multiply(R).sum(axis=1)).ravel()
-    if np.any(c_row < 0):
-        r = int(np.flatnonzero(c_row < 0)[0])
-        raise ModelError(f"reward model {reward!r} gives a negative reward {float(c_row[r])!r} in state {state_of_row[r]}; "
-                         f"costs must be non-negative")
+    rows, cols, probs = _entries(tm)
+    c_row = _choice_cost(model, reward, state_of_row, sp.csr_matrix((probs, (rows, cols)), shape=(starts[-1], n)))
 
     goal_states = np.zeros(n, dtype=bool)
     goal_states[list(model.labeling.get_states(goal))] = True
     enabled = np.zeros((n, m), dtype=bool)
     enabled[state_of_row, action_of_row] = True
-    enabled[goal_states] = True
-    keep = ~goal_states[state_of_row[rows]]  # goal rows become self-loops
+    enabled[goal_states] = True  # goal states: every control a cost-free self-loop
+    keep = ~goal_states[state_of_row[rows]]
     term = np.flatnonzero(goal_states)
     t_rows = (term[:, None] * m + np.arange(m)).ravel()
+    target = state_of_row * m + action_of_row
     P = sp.csr_matrix((np.concatenate([probs[keep], np.ones(t_rows.size)]),
                        (np.concatenate([target[rows[keep]], t_rows]), np.concatenate([cols[keep], np.repeat(term, m)]))),
                       shape=(n * m, n))
     cost = np.zeros((n, m))
     cost[state_of_row, action_of_row] = c_row
     cost[goal_states] = 0.0
-
     initial = [int(s) for s in model.initial_states]
-    meta = {
-        "builder": "models.prism",
-        "source": source,
-        "prism_type": kind.lower(),
-        "goal": goal,
-        "reward": reward,
-        "constants": constants or "",
-        "variables": {name: [lo, hi] for name, _, lo, hi in variables},
-        "initial": initial[0] if len(initial) == 1 else initial,
-        "stormpy": getattr(stormpy, "__version__", "unknown"),
-    }
+    meta = {"builder": "models.prism", "source": source, "prism_type": kind.lower(), "goal": goal, "reward": reward,
+            "constants": constants or "", "variables": {name: [lo, hi] for name, _, lo, hi in variables},
+            "initial": initial[0] if len(initial) == 1 else initial,
+            "stormpy": getattr(stormpy, "__version__", "unknown")}
     return TransitionModel(grid, cells, tuple(names), P, cost, goal_states, meta=meta,
                            enabled=None if enabled.all() else enabled)
 

@@ -22,7 +22,6 @@ MAX_LINES = 100
 # (module path, qualified name) -> why it is still long. Shrink me.
 LONG_ALLOWED = {
     ("models/extract.py", "extract"): "the generic extractor (H1's file)",
-    ("models/prism.py", "from_storm"): "Storm import (H7's file)",
     ("planner/refine.py", "refine_path"): "the CasADi refinement (H6's file)",
 }
 
