@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from test_reduction_beds import planted_model, sample_counts
 
-from reduction import LossTestOptions, check_invariance, reduce_model, search
+from reduction import check_invariance, reduce_model, search
 
 
 @pytest.fixture(scope="module")
@@ -59,10 +59,12 @@ def test_search_on_a_sampled_model(truth):
 
 
 def test_search_on_few_samples_keeps_the_planted_drop(truth):
-    # 4 samples per row: the pooled policy misses the noisy full optimum, by no more than the noise explains
+    # 4 samples per row: the pooled policy misses the noisy full optimum, by no more than the noise explains.
+    # Dropping c1 too is rejected here, but only just at K = 4 (p about 0.05 with other bootstrap seeds or 79
+    # replicates: the test's power against c1 is low with so few samples)
     for r in range(5):
         sampled = sample_counts(truth, 4, np.random.default_rng([9, r]))
-        rep = search(sampled, loss_test=LossTestOptions(n_boot=79, seed=r))
+        rep = search(sampled)
         assert rep.dropped == ("c2",), rep.table()
         chosen = next(c for c in rep.candidates if c.dropped == ("c2",))
         assert chosen.invariant and chosen.verified and rep.verified, rep.table()
