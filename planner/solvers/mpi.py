@@ -168,7 +168,7 @@ def _mpi_loop(rows: _Rows, J: np.ndarray, mu: np.ndarray, opts: ModifiedPolicyIt
             sweeps += done
             if last <= tol_eval:
                 break
-            if last > previous:  # over-relaxation does not contract here, or rounding noise
+            if last >= previous:  # over-relaxation does not contract here, rounding noise, or no contraction at all
                 omega = 1.0
                 stall += 1
                 if stall >= 8:  # as exact as doubles get
