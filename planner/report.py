@@ -152,6 +152,9 @@ def candidate_text(c: dict | None) -> str:
     checked = {True: "verified by policy evaluation on the full model",
                False: "its lifted policy failed verification on the full model",
                None: "verification not tried (a smaller verified candidate came first)"}[verified]
+    if c.get("loss") is not None:
+        checked += (f"; sampling-noise loss test: loss {_f(c.get('loss'))} against the bound {_f(c.get('loss_bound'))} "
+                    f"(p {_f(c.get('loss_p'))})")
     if c.get("invariant"):
         return f"invariant (model check: {c.get('reason') or 'costs and transitions lump'}), {checked}"
     pair = c.get("worst_pair_labels")
@@ -234,6 +237,25 @@ def _scara_ratio_row(ss: dict, red: dict, *, derived: bool) -> ClaimRow:
                     _ratio_text(r, runs), "within" if ok else "differs", note)
 
 
+def _scara_n_rows(sn: dict) -> list[ClaimRow]:
+    """The paper's conclusion, measured against N: 9-D Q-learning needs more than N times the 4-D episodes."""
+    out = []
+    for reading, c in sn["crossing"].items():
+        pts = [(r["state_ratio"], r["ratio"][reading]) for r in sn["rows"] if r["ratio"].get(reading, {}).get("n")]
+        above = [_num(x["median"]) > n for n, x in pts]
+        ok = bool(pts) and all(above) and len(pts) == len(sn["rows"])
+        ours = "; ".join(f"N = {_f(n)}: median {_f(x['median'])} [{_f(x['min'])}, {_f(x['max'])}]" for n, x in pts)
+        where = (f"the median reaches 30 at N = {_f(c['state_ratio'])}" if c["crosses"] else
+                 f"the median never reaches 30 (largest {_f(c['largest_median'])})")
+        note = "" if ok else ("some level count had no run converged on both sides" if len(pts) < len(sn["rows"])
+                              else "the median ratio is at or below N at N = "
+                              + ", ".join(_f(n) for (n, _), a in zip(pts, above) if not a))
+        out.append(ClaimRow("IV.C, conclusion (ours)", f"Q-learning in 9-D needs more than N times the 4-D episodes "
+                            f"({reading} reading; N = 9-D / 4-D states)", "more than N times",
+                            f"{ours}; {where}", "within" if ok else "differs", note))
+    return out
+
+
 def _motion_rows(plans: dict, ex: dict) -> list[ClaimRow]:
     out = []
     for name, (fig, start) in _STARTS.items():
@@ -291,6 +313,8 @@ def claim_rows(res: dict[str, Any]) -> list[ClaimRow]:
     rows = [_eq4_row(m), *_vi_rows(m), _fig3_row(m), _reduction_row(red),
             _scara_ratio_row(ss, red, derived=False), _scara_ratio_row(ss, red, derived=True),
             *_motion_rows(res["plans"], res["execution"])]
+    if "scara_n" in res:
+        rows += _scara_n_rows(res["scara_n"])
     if "statistical" in res:
         rows += _statistical_rows(res["statistical"])
     return rows
@@ -361,6 +385,8 @@ def _figures_section(res: dict) -> str:
             "SCARA Q-learning 9-D vs 4-D (derived)": ss["derived"]["figure"]}
     labels = {"fig6": "Fig. 6", "fig7": "Fig. 7", "fig8": "Fig. 8"}
     figs.update({labels.get(k, k): v for k, v in res["figures"].items() if not str(v).endswith(".html")})
+    if "scara_n" in res:
+        figs["SCARA 9-D / 4-D ratio against N"] = res["scara_n"]["figure"]
     lines = [f"- {label}: ![{label}]({Path(p).name})" for label, p in figs.items()]
     pages = {labels.get(k, k): v["path"] if isinstance(v, dict) else v for k, v in res.get("pages", {}).items()}
     lines += [f"- {label}, animated in the browser (Meshcat, self-contained page): [{Path(p).name}]({Path(p).name})"

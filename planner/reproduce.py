@@ -62,6 +62,9 @@ class ReproduceOptions:
         Paired runs of the SCARA study (default 10; quick 4).
     stat_samples : int or None
         K of the model for the statistical reduction (default 8; quick: skipped). 0 skips it.
+    scara_n_levels : tuple of int or None
+        Alpha level counts of the 9-D / 4-D ratio-against-N study (default (3, 7, 13); quick: skipped).
+        ``()`` skips it.
     refine : bool
         Refine the plans with CasADi and replay them in Drake.
     progress : bool
@@ -78,6 +81,7 @@ class ReproduceOptions:
     maze_runs: int | None = None
     scara_runs: int | None = None
     stat_samples: int | None = None
+    scara_n_levels: tuple[int, ...] | None = None
     refine: bool = True
     progress: bool = True
     log: Callable[[str], None] = field(default=print, compare=False)
@@ -194,10 +198,12 @@ def run_reproduce(options: ReproduceOptions | None = None) -> dict[str, Any]:
     out = Path(o.out)
     out.mkdir(parents=True, exist_ok=True)
     stat_k = o.resolved("stat_samples")
-    st = _Stages(8 if stat_k else 7, log)
+    n_levels = (() if o.quick else (3, 7, 13)) if o.scara_n_levels is None else tuple(o.scara_n_levels)
+    st = _Stages(7 + bool(stat_k) + bool(n_levels), log)
     res: dict[str, Any] = {"paper": PAPER, "options": {k: (str(v) if isinstance(v, Path) else v)
                                                        for k, v in asdict(o).items() if k != "log"}}
-    res["options"].update(maze_runs=o.resolved("maze_runs"), scara_runs=o.resolved("scara_runs"), stat_samples=stat_k)
+    res["options"].update(maze_runs=o.resolved("maze_runs"), scara_runs=o.resolved("scara_runs"), stat_samples=stat_k,
+                          scara_n_levels=list(n_levels))
     res["versions"] = package_versions()
     config = ScaraConfig()
 
@@ -245,6 +251,10 @@ def run_reproduce(options: ReproduceOptions | None = None) -> dict[str, Any]:
     r = res["scara_study"]["ratio"]
     st.done(f"ratio mean {r['mean']:.1f} (min {r['min']:.1f}, max {r['max']:.1f}, n={r['n']})")
 
+    if n_levels:
+        st.start("scara_n", f"SCARA 9-D / 4-D ratio against the state ratio N (alpha levels {list(n_levels)})")
+        res["scara_n"] = _scara_n_stage(o, n_levels, out)
+        st.done("; ".join(_crossing_text(c) for c in res["scara_n"]["crossing"].values()))
     if stat_k:
         st.start("statistical", f"statistical reduction on a model sampled with K={stat_k}")
         res["statistical"] = _statistical_stage(o, config, stat_k, out)
@@ -347,6 +357,27 @@ def _scara_study_stage(o: ReproduceOptions, model, out: Path) -> dict[str, Any]:
                                                          reduced=reading, epsilon=eps))
                 sens.append({"epsilon": eps, "reduced": reading, "ratio": x.ratio})
     return {**r.to_json(), "figure": str(path), "derived": {**d.to_json(), "figure": str(dpath)}, "sensitivity": sens}
+
+
+def _scara_n_stage(o: ReproduceOptions, levels: tuple[int, ...], out: Path) -> dict[str, Any]:
+    from planner.figures_learning import plot_ratio_vs_n
+    from planner.scara_study import ScaraNStudyOptions, ScaraStudyOptions, scara_n_study
+
+    r = scara_n_study(ScaraNStudyOptions(levels=levels, study=ScaraStudyOptions(runs=o.resolved("scara_runs"),
+                                                                               seed=o.seed, workers=o.workers),
+                                         cache_dir=None if o.cache_dir is None else str(o.cache_dir),
+                                         workers=o.workers))
+    path = plot_ratio_vs_n(r, out / "scara_ratio_vs_n.png")
+    return {**r.to_json(), "figure": str(path), "crossing": {k: r.crossing(k) for k in r.settings.get(
+        "readings", ("separate", "derived"))}}
+
+
+def _crossing_text(c: dict) -> str:
+    if c["crosses"]:
+        return f"{c['reading']}: median ratio reaches {c['mark']:g} at N = {c['state_ratio']:g} ({c['median']:.1f})"
+    largest = c['largest_median']
+    return (f"{c['reading']}: median ratio never reaches {c['mark']:g} (largest "
+            f"{'-' if largest is None else f'{largest:.1f}'})")
 
 
 def _statistical_stage(o: ReproduceOptions, config, k: int, out: Path) -> dict[str, Any]:

@@ -176,3 +176,23 @@ def test_meshcat_pages_are_linked_beside_the_figures():
 def test_a_verdict_outside_the_three_is_refused():
     with pytest.raises(ValueError, match="verdict must be one of"):
         ClaimRow("Eq. 4", "x", "1", "1", "same")
+
+
+def _scara_n(medians: dict[float, float]) -> dict:
+    rows = [{"levels": int(n), "state_ratio": float(n), "n_full": int(50 * n), "n_reduced": 50,
+             "ratio": {"separate": _ratio(m), "derived": _ratio(m)}} for n, m in medians.items()]
+    return {"rows": rows, "figure": "scara_ratio_vs_n.png",
+            "crossing": {k: {"reading": k, "mark": 30.0, "crosses": False, "largest_median": max(medians.values())}
+                         for k in ("separate", "derived")}}
+
+
+def test_ratio_against_n_rows_are_judged_against_n():
+    res = agreeing_results()
+    res["scara_n"] = _scara_n({3: 4.0, 7: 14.5, 13: 21.0})
+    rows = [r for r in claim_rows(res) if r.where.startswith("IV.C, conclusion")]
+    assert [r.verdict for r in rows] == ["within", "within"]
+    assert "never reaches 30 (largest 21)" in rows[0].ours
+    res["scara_n"] = _scara_n({3: 4.0, 7: 6.5, 13: 21.0})  # below N = 7
+    diff = differing(claim_rows(res))
+    assert [r.where for r in diff] == ["IV.C, conclusion (ours)"] * 2 and "N = 7" in diff[0].note
+    assert "scara_ratio_vs_n.png" in render_report(res)

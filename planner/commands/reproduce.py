@@ -18,6 +18,9 @@ def register(subparsers) -> None:
     p.add_argument("--scara-runs", type=int, default=None, help="paired runs of the SCARA study (default 10, quick 4)")
     p.add_argument("--stat-samples", type=int, default=None,
                    help="K of the model for the statistical reduction (default 8, quick 0 = skip)")
+    p.add_argument("--scara-n-levels", default=None,
+                   help="alpha level counts of the ratio-against-N study, e.g. 3,7,13 (default 3,7,13; quick and "
+                        "'none': skip)")
     p.add_argument("--no-refine", action="store_true", help="skip the CasADi refinement")
     p.add_argument("--no-progress", action="store_true", help="no extraction progress bar")
     p.set_defaults(func=run)
@@ -32,9 +35,18 @@ def run(args) -> int:
             raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {v}")
     if args.stat_samples is not None and args.stat_samples < 0:
         raise ValueError(f"--stat-samples must be >= 0, got {args.stat_samples}")
+    levels = None
+    if args.scara_n_levels is not None:
+        text = args.scara_n_levels.strip().lower()
+        try:
+            levels = () if text in ("", "none") else tuple(int(v) for v in text.split(","))
+        except ValueError:
+            raise ValueError(f"--scara-n-levels must be integers separated by commas, got {args.scara_n_levels!r}") \
+                from None
     opts = ReproduceOptions(out=Path(args.out), quick=args.quick, cache_dir=Path(args.cache) if args.cache else None,
                             seed=args.seed, workers=args.workers, maze_runs=args.maze_runs,
-                            scara_runs=args.scara_runs, stat_samples=args.stat_samples, refine=not args.no_refine,
+                            scara_runs=args.scara_runs, stat_samples=args.stat_samples, scara_n_levels=levels,
+                            refine=not args.no_refine,
                             progress=not args.no_progress, log=lambda s: print(s, flush=True))
     run_reproduce(opts)
     return 0
