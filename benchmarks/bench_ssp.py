@@ -192,7 +192,7 @@ def rows_for(n_states: int, slip: float, args) -> list[dict]:
                         ours=ours, mem=mem))
 
     with PeakRSS() as mem:
-        res, t_solve = timed(lambda: solve(model), repeat=3 if n <= 100_000 else 1)
+        res, t_solve = timed(lambda: solve(model), repeat=3 if slip == 0 or n <= 100_000 else 1)
     mem_ratio = mem.growth / model_bytes(model)
     ref = res.J
     if slip > 0 and n <= args.pi_max:
@@ -264,6 +264,7 @@ def warm_up() -> float:
     t = time.perf_counter()
     solve(grid_maze((4, 4), slip=0.2))
     solve(grid_maze((4, 4), slip=0.2), options=ModifiedPolicyIterationOptions(sound=True))
+    solve(grid_maze((250, 250)))  # the compiled pass of large deterministic models
     return time.perf_counter() - t
 
 

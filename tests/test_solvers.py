@@ -448,3 +448,16 @@ def test_pipelined_evaluation_sweeps_equal_plain_gauss_seidel():
     K.policy_sweeps_ell(pidx, pdat, g, rows.width, a, 21, 0.0, 1.0)
     K.policy_sweeps_ell_blocked(pidx, pdat, g, rows.width, b, 21, 0.0, 1.0, int(K.band(rows.wptr, rows.widx, nA)) + 1, 8)
     assert np.array_equal(a, b)
+
+
+def test_compiled_deterministic_pass_equals_the_array_pass(monkeypatch):
+    import planner.solvers.graph as graph
+
+    m = grid_maze((30, 31), irrelevant=(2,), seed=2)
+    ref = solve(m)
+    monkeypatch.setattr(graph, "_COMPILED_MIN_STATES", 1)
+    r = solve(m)
+    assert np.array_equal(r.J, ref.J) and np.array_equal(r.Q, ref.Q) and np.array_equal(r.policy, ref.policy)
+    z = ssp({(0, 0): {1: 1.0}, (0, 1): {2: 1.0}, (1, 0): {0: 1.0}, (1, 1): {2: 1.0}},
+            {(0, 0): 0.0, (0, 1): 1.0, (1, 0): 0.0, (1, 1): 1.0}, 3, 2, [2])
+    assert solve(z).policy.tolist() == [1, 1, -1]  # zero-cost ties still take the progress rule

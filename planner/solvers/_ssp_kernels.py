@@ -555,3 +555,33 @@ def policy_sweeps_ell_blocked(pidx, pdat, g, width, J, n_sweeps, tol, omega, blo
         if stop:
             break
     return done, last
+
+
+@nb.njit(**_OPTS)
+def deterministic_q_policy(indices, cost, J, terminal, m, tie_rtol):
+    """``Q = cost + J[successor]`` (0 at terminal states) and the lowest-index action within the tie band of ``J``.
+
+    The same float operations as ``q_from_J`` and ``greedy_policy_from_q`` with
+    ``qmin = J`` (no zero-cost tie handling: the caller checks there is none).
+    """
+    n = J.size
+    Q = np.empty((n, m))
+    policy = np.full(n, -1, dtype=np.int64)
+    for i in range(n):
+        if terminal[i]:
+            for u in range(m):
+                Q[i, u] = 0.0
+            continue
+        ji = J[i]
+        fin = ji < np.inf
+        thr = ji * (1.0 + tie_rtol)
+        thr += tie_rtol
+        p = -1
+        for u in range(m):
+            q = J[indices[i * m + u]]
+            q += cost[i, u]
+            Q[i, u] = q
+            if p < 0 and fin and q <= thr:
+                p = u
+        policy[i] = p
+    return Q, policy

@@ -29,6 +29,17 @@ from planner.solvers.result import SolveResult, SolveStats
 __all__ = ["GraphOptions", "graph_shortest_paths", "graph_view", "GRAPH_BACKENDS", "strongly_connected_components",
            "policy_path"]
 
+#: Models at least this large get Q and the policy from one compiled pass (numba loads once, ~0.3 s).
+_COMPILED_MIN_STATES = 50_000
+
+
+def _zero_cost_ties(cost: np.ndarray, terminal: np.ndarray, J: np.ndarray, tie_rtol: float) -> bool:
+    """Whether some non-terminal action costs within the tie tolerance (``greedy_policy_from_q``'s test)."""
+    fin = np.isfinite(J) & ~terminal
+    tol_max = tie_rtol * (1.0 + float(np.max(J, where=fin, initial=0.0)))
+    return int(np.count_nonzero(cost <= tol_max)) > cost.shape[1] * int(np.count_nonzero(terminal))
+
+
 #: Backends of :func:`graph_shortest_paths`.
 GRAPH_BACKENDS = ("scipy", "networkx")
 
@@ -178,9 +189,15 @@ def graph_shortest_paths(model: TransitionModel, options: GraphOptions | None = 
     terminal = np.asarray(model.terminal)
     J[terminal] = 0.0
     cost = np.asarray(model.cost)
-    Q = q_from_J(model.P, cost, terminal, J)
     # Dijkstra's d[i] is min over in-edges of d[j] + w with the same float additions as Q: min_u Q == J.
-    policy = greedy_policy_from_q(model.P, cost, terminal, J, Q, tie_rtol=opts.tie_rtol, qmin=J)
+    if model.n_states >= _COMPILED_MIN_STATES and not _zero_cost_ties(cost, terminal, J, opts.tie_rtol):
+        from planner.solvers import _ssp_kernels as K  # one compiled pass instead of five array passes
+
+        Q, policy = K.deterministic_q_policy(model.P.indices, cost, J, terminal, model.n_actions,
+                                             float(opts.tie_rtol))
+    else:
+        Q = q_from_J(model.P, cost, terminal, J)
+        policy = greedy_policy_from_q(model.P, cost, terminal, J, Q, tie_rtol=opts.tie_rtol, qmin=J)
     hopeless = ~np.isfinite(J)
     seconds = time.perf_counter() - t0
     return SolveResult(J=J, policy=policy, Q=Q, method="graph",
