@@ -1,4 +1,4 @@
-"""Benchmark of the CasADi refinement (planner.refine) against Drake's own DirectCollocation (issue 7).
+"""Benchmark of the CasADi refinement (models.scara.refine) against Drake's own DirectCollocation (issue 7).
 
 Both solve the same problem from the same warm start: rest-to-rest peg motion from a paper start to the goal
 (0.40, 0.40), N intervals, free final time, cost ``T + effort_weight * integral sum (tau/tau_max)^2``, derated
@@ -40,7 +40,7 @@ PLANS = {
 
 
 def bench_ours(wp, config, options, repeats):
-    from planner.refine import _build_nlp, refine_path, validate_in_drake
+    from models.scara.refine import _build_nlp, refine_path, validate_in_drake
 
     _build_nlp.cache_clear()
     t0 = time.perf_counter()
@@ -81,7 +81,7 @@ GUESSES = ("chosen", "hold", "lo", "hi")
 def initial_guess(wp, config, options, guess):
     """A warm start for Drake: ``chosen`` (ours), ``hold`` (alpha held at the start alpha), ``lo``/``hi`` (alpha
     moved by the quintic to the low/high end of the grid's alpha range)."""
-    from planner.refine import _alpha_range, _clean_waypoints, _dynamics, _time_scale, _warm_start, warm_start
+    from models.scara.refine import _alpha_range, _clean_waypoints, _dynamics, _time_scale, _warm_start, warm_start
 
     if guess == "chosen":
         return warm_start(wp, config=config, options=options)
@@ -227,7 +227,7 @@ def main(argv=None) -> int:
     import casadi
 
     from models.scara.config import ScaraConfig
-    from planner.refine import RefineOptions
+    from models.scara.refine import RefineOptions
 
     config = ScaraConfig()
     options = RefineOptions()
@@ -277,7 +277,7 @@ def main(argv=None) -> int:
 
 def robustness(config, options, n):
     """Refinements from ``n`` perturbed warm starts per start (interior waypoints moved up to 6 mm, seeded)."""
-    from planner.refine import refine_path, validate_in_drake
+    from models.scara.refine import refine_path, validate_in_drake
 
     print(f"\nperturbed warm starts: interior waypoints + U(-6, 6) mm, seeds 0..{n - 1}")
     print("| start | runs | success | replay without contact | iterations median [max] | CPU s median [max] "
@@ -304,8 +304,8 @@ def robustness(config, options, n):
 
 def mass_error(config, options):
     """Replay of the nominal refinements on plants whose masses and inertias are scaled (model error)."""
+    from models.scara.refine import refine_path, validate_in_drake
     from models.scara.replay import ReplayOptions
-    from planner.refine import refine_path, validate_in_drake
 
     print("\nreplay under model error (every mass and inertia scaled), derate "
           f"{options.derate}, margin {options.clearance_margin * 1e3:g} mm")

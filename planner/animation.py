@@ -2,7 +2,7 @@
 
 The library behind ``stmplan animate`` and the ``fig7.html`` / ``fig8.html`` pages of ``stmplan reproduce``.
 The scene and the recording live in :mod:`models.scara.animate`; this module plans, refines
-(:func:`planner.plan_refine.refine_plan`) and executes, then hands the motions over.
+(:func:`models.scara.plans.refine_plan`) and executes, then hands the motions over.
 """
 
 from __future__ import annotations
@@ -110,8 +110,8 @@ def scara_animation(planner, start, out, *, refine: bool = False, execute: bool 
         replayed_motion,
         write_animation,
     )
+    from models.scara.plans import refine_plan, scara_config
     from models.scara.plant import ScaraSimulator
-    from planner.plan_refine import refine_plan, scara_config
 
     t_start = time.perf_counter()
     if "config" not in planner.model.meta:
@@ -185,8 +185,8 @@ def write_scara_animations(planner, out_dir, *, refine: bool = True, execute: bo
     -------
     dict name -> AnimationPage
     """
+    from models.scara.plans import scara_config
     from models.scara.plant import ScaraSimulator
-    from planner.plan_refine import scara_config
 
     starts = dict(starts) if starts is not None else {"fig7": {"x": 0.28, "y": 0.28}, "fig8": {"x": 0.49, "y": 0.28}}
     out_dir = Path(out_dir)

@@ -135,7 +135,7 @@ def scara_figures(planner, out: Path, *, simulator=None, refine: bool = True, na
         ex = run_closed_loop(plan.policy, start, config=config, grid=planner.model.grid, simulator=simulator)
         refined = replay = None
         if refine:
-            from planner.plan_refine import refine_plan  # casadi is required: a broken install fails here
+            from models.scara.plans import refine_plan  # casadi is required: a broken install fails here
 
             refined, replay = refine_plan(plan, config)
             log(f"      {name}: refinement " + ("succeeded" if refined.success else f"failed ({refined.reason})"))
@@ -310,7 +310,7 @@ def _drake_stage(o: ReproduceOptions, planner, out: Path) -> dict[str, Any]:
              "same_cells_as_plan": [list(c) for c in ex.cells] == [list(c) for c in figs[name]["plan"].cell_indices]}
         ref, rp = figs[name]["refined"], figs[name]["replay"]
         if ref is not None:
-            from planner.plan_refine import refined_json
+            from models.scara.plans import refined_json
 
             d["refined"] = refined_json(ref, rp)
         execution[name] = d

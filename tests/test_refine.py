@@ -9,7 +9,7 @@ import pytest
 
 from models.scara import kinematics
 from models.scara.config import ScaraConfig, wall_rectangles
-from planner.refine import RefineError, RefineOptions, refine_path, validate_in_drake
+from models.scara.refine import RefineError, RefineOptions, refine_path, validate_in_drake
 
 CONFIG = ScaraConfig()
 
@@ -228,8 +228,9 @@ def test_invalid_options_raise(field, value):
         RefineOptions(**{field: value})
 
 
-def test_planner_exposes_the_refinement_lazily():
+def test_the_refinement_lives_with_the_scara_not_in_planner():
     import planner
 
-    assert planner.refine_path is refine_path
-    assert planner.RefineOptions is RefineOptions
+    assert refine_path.__module__ == "models.scara.refine"
+    for name in ("refine_path", "RefineOptions", "RefineResult", "validate_in_drake"):
+        assert not hasattr(planner, name), name  # the generic floor names no system

@@ -6,7 +6,7 @@ import dataclasses
 
 import pytest
 
-from planner.refine import RefineError, RefineOptions, refine_path, warm_start
+from models.scara.refine import RefineError, RefineOptions, refine_path, warm_start
 
 
 def cells(path):

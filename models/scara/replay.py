@@ -295,13 +295,8 @@ def _simulate(diagram, plant, q0, qd0, end_time: float):
 
 
 def replay_refinement(result, *, config=None, options: ReplayOptions | None = None) -> ReplayResult:
-    """Replay a :class:`planner.refine.RefineResult` (anything with ``t, q, qd, tau``) in Drake.
+    """Replay a :class:`models.scara.refine.RefineResult` (anything with ``t, q, qd, tau``) in Drake.
 
     A refinement is valid only when ``ReplayResult.contact`` is False.
     """
     return replay_trajectory(result.t, result.q, result.qd, result.tau, config=config, options=options)
-
-
-# Deprecated: the old name, kept (outside ``__all__``) because planner.refine.validate_in_drake imports it;
-# the public name ``validate_in_drake`` belongs to planner.refine.
-validate_in_drake = replay_refinement

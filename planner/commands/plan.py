@@ -50,8 +50,8 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
+    from models.scara.plans import refine_plan, refined_json, scara_config
     from planner.api import Planner, PlannerOptions
-    from planner.plan_refine import refine_plan, refined_json, scara_config
 
     planner = Planner.from_file(args.model, PlannerOptions(method=args.method, reduce=args.reduce))
     outputs = []

@@ -63,7 +63,7 @@ start, goal and warm start change only numbers.
 
 Example
 -------
->>> from planner.refine import refine_path
+>>> from models.scara.refine import refine_path
 >>> res = refine_path([(0.49, 0.28), (0.46, 0.31), (0.43, 0.31), (0.40, 0.34), (0.40, 0.37), (0.40, 0.40)])
 >>> res.success, res.min_clearance > 0                                # doctest: +SKIP
 (True, True)
@@ -100,7 +100,7 @@ def __getattr__(name):
         from models.scara.replay import ReplayResult
 
         return ReplayResult
-    raise AttributeError(f"module 'planner.refine' has no attribute {name!r}")
+    raise AttributeError(f"module 'models.scara.refine' has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
@@ -283,7 +283,7 @@ class RefineResult:
 
 
 def validate_in_drake(result: RefineResult, *, config=None, options=None):
-    """Replay a successful refinement in Drake; see :func:`models.scara.replay.validate_in_drake`.
+    """Replay a successful refinement in Drake; see :func:`models.scara.replay.replay_refinement`.
 
     ``config`` defaults to the configuration the refinement was made for.
 
@@ -294,7 +294,7 @@ def validate_in_drake(result: RefineResult, *, config=None, options=None):
     """
     if result.t.size < 2:
         raise RefineError(f"nothing to replay: the refinement failed ({result.reason})")
-    from models.scara.replay import validate_in_drake as _validate
+    from models.scara.replay import replay_refinement as _validate
 
     return _validate(result, config=config if config is not None else result.config, options=options)
 

@@ -28,7 +28,7 @@ def refine_plan(plan, config):
     ValueError
         The plan's model has no ``x`` and ``y`` coordinates.
     """
-    from planner.refine import refine_path, validate_in_drake
+    from models.scara.refine import refine_path, validate_in_drake
 
     names = list(plan.coordinate_names)
     if "x" not in names or "y" not in names:
