@@ -14,10 +14,13 @@ import zipfile
 
 import numpy as np
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "model_bytes"]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "READ_VERSIONS", "model_bytes"]
 
 FORMAT_NAME = "stmplan-transition-model"
-FORMAT_VERSION = 1
+#: Version 2 adds the ``enabled`` member (state-dependent control sets). A model with every action
+#: enabled everywhere is written as version 1, byte for byte as before; readers read both.
+FORMAT_VERSION = 2
+READ_VERSIONS = (1, 2)
 
 #: Member name -> (dtype written, dtype kinds accepted on reading).
 _DTYPES = {
@@ -28,6 +31,7 @@ _DTYPES = {
     "P_indptr": ("<i8", "iu"),
     "cost": ("<f8", "f"),
     "terminal": ("|b1", "b"),
+    "enabled": ("|b1", "b"),
     "counts_data": ("<f8", "f"),
     "counts_indices": ("<i8", "iu"),
     "counts_indptr": ("<i8", "iu"),
@@ -37,9 +41,11 @@ _COMPRESSLEVEL = 1  # level 6 was 13x slower on 1e6-state models for 4% smaller 
 
 
 def _header(model) -> dict:
+    masked = not model.all_enabled
     return {
         "format": FORMAT_NAME,
-        "format_version": FORMAT_VERSION,
+        "format_version": FORMAT_VERSION if masked else 1,
+        **({"has_enabled": True} if masked else {}),
         "n_states": model.n_states,
         "n_actions": model.n_actions,
         "nnz": int(model.P.nnz),
@@ -69,6 +75,8 @@ def model_bytes(model) -> bytes:
         "cost": model.cost,
         "terminal": model.terminal,
     }
+    if not model.all_enabled:
+        arrays["enabled"] = model.enabled
     if model.counts is not None:
         arrays.update(counts_data=model.counts.data, counts_indices=model.counts.indices,
                       counts_indptr=model.counts.indptr)

@@ -25,7 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from models._atomic import atomic_write_bytes
-from models._format import _DTYPES, FORMAT_NAME, FORMAT_VERSION, model_bytes
+from models._format import _DTYPES, FORMAT_NAME, FORMAT_VERSION, READ_VERSIONS, model_bytes
 from models.errors import ModelError, ModelFileError
 from models.grid import StateGrid
 from models.transition import TransitionModel
@@ -161,8 +161,9 @@ def _parse_header(hdr: np.ndarray, where: str) -> dict:
         raise ModelFileError(f"{where} is not a stmplan model file (format {header.get('format')!r}, "
                              f"expected {FORMAT_NAME!r})")
     version = header.get("format_version")
-    if version != FORMAT_VERSION or isinstance(version, bool):
-        raise ModelFileError(f"{where} has format version {version!r}; this stmplan reads version {FORMAT_VERSION}")
+    if version not in READ_VERSIONS or isinstance(version, bool):
+        raise ModelFileError(f"{where} has format version {version!r}; this stmplan reads versions "
+                             f"{', '.join(map(str, READ_VERSIONS))}")
     return header
 
 
@@ -255,6 +256,13 @@ def _expected_shapes(header: dict, present: set[str], where: str) -> dict[str, t
                              f"n_states={n}, n_actions={m} allow")
     expect = {"cells": (n,), "cost": (n, m), "terminal": (n,), "P_data": (nnz,), "P_indices": (nnz,),
               "P_indptr": (n * m + 1,)}
+    if header["format_version"] >= 2:  # version 2: the control sets, when some action is disabled
+        if not isinstance(header.get("has_enabled", False), bool):
+            raise ModelFileError(f"{where}: header key 'has_enabled' is {header['has_enabled']!r}, expected a bool")
+        if header.get("has_enabled", False):
+            if "enabled" not in present:
+                raise ModelFileError(f"{where}: the header announces control sets but array 'enabled' is missing")
+            expect["enabled"] = (n, m)
     if header["has_counts"]:
         missing = [k for k in _COUNTS if k not in present]
         if missing:
@@ -320,7 +328,7 @@ def load_model(path) -> TransitionModel:
         P = _csr(arrays, "P", (n * m, n), where)
         counts = _csr(arrays, "counts", (n * m, n), where) if header["has_counts"] else None
         model = TransitionModel(grid, arrays["cells"], tuple(header["actions"]), P, arrays["cost"],
-                                arrays["terminal"], counts=counts, meta=header["meta"])
+                                arrays["terminal"], counts=counts, meta=header["meta"], enabled=arrays.get("enabled"))
     except ModelFileError:
         raise
     except ModelError as exc:

@@ -95,7 +95,8 @@ def test_no_temporary_files_left_and_plain_numpy_reads_it(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["maze.npz"]
     with np.load(path, allow_pickle=False) as z:
         header = json.loads(z["header"].tobytes().decode("utf-8"))
-        assert header["format"] == FORMAT_NAME and header["format_version"] == FORMAT_VERSION
+        # a model with every action enabled is written as version 1 (version 2 adds the control sets)
+        assert header["format"] == FORMAT_NAME and header["format_version"] == 1 < FORMAT_VERSION
         P = sp.csr_matrix((z["P_data"], z["P_indices"], z["P_indptr"]), shape=(27 * 6, 27))
         assert header["actions"] == ["ur", "ul", "uf", "ub", "uu", "ud"]
         assert (P != paper_maze().P).nnz == 0
@@ -162,7 +163,7 @@ BAD = {
     "header not an object": (lambda: ("[1, 2]", arrays_of()[1]), "is a list, not an object"),
     "header not bytes": (lambda: (None, header_and(header=np.zeros((2, 2), np.uint8))[1]), "header array of shape"),
     "wrong format name": (lambda: changed_header(format="something-else"), "not a stmplan model file"),
-    "unknown version": (lambda: changed_header(format_version=2), "format version 2; this stmplan reads version 1"),
+    "unknown version": (lambda: changed_header(format_version=3), "format version 3; this stmplan reads versions 1, 2"),
     "version missing": (lambda: changed_header(format_version=None), "format version None"),
     "missing array": (lambda: header_and(cost=None), r"lacks arrays \['cost'\]"),
     "bad n_states": (lambda: changed_header(n_states="27"), "'n_states' is '27'"),
