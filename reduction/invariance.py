@@ -287,6 +287,9 @@ class _Checker:
         if tb.size:
             i = int(tb[0])
             return _fail("terminal", i, int(r[i]), -1, 1.0, atol, pairs)
+        eb = _enabled_differs(self.model, r)
+        if eb is not None:
+            return _fail("enabled", *eb, 1.0, atol, pairs)
         if self.cost_uniform:
             # one cost row for every live state, zero at terminal ones: equal flags mean equal costs
             kc, cmax = 0, 0.0
@@ -335,6 +338,9 @@ class _Checker:
         if tb.size:
             i = int(tb[0])
             return _fail("terminal", i, int(r[i]), -1, 1.0, alpha, 0)
+        eb = _enabled_differs(self.model, r)
+        if eb is not None:
+            return _fail("enabled", *eb, 1.0, alpha, 0)
         CB = aggregate_columns(self.counts, block, nb)
         ntot = np.asarray(CB.sum(axis=1)).ravel()
         state = np.repeat(np.arange(n), m)
@@ -443,6 +449,21 @@ def _row_differences(A: sp.csr_matrix, ref: np.ndarray) -> np.ndarray:
         D = abs(A[bad_rows] - A[ref[bad_rows]])
         out[bad_rows] = np.asarray(D.max(axis=1).todense()).ravel()
     return out
+
+
+def _enabled_differs(model: TransitionModel, r: np.ndarray) -> tuple[int, int, int] | None:
+    """``(i, r[i], u)`` of a live state whose control set ``U(i)`` differs from its block member ``r[i]``'s, or None.
+
+    A block's states must agree on their enabled controls: the reduced state has one control set.
+    """
+    if model.all_enabled:
+        return None
+    en = np.asarray(model.enabled)
+    diff = (en != en[r]) & ~np.asarray(model.terminal)[:, None]
+    if not diff.any():
+        return None
+    i, u = np.argwhere(diff)[0]
+    return int(i), int(r[i]), int(u)
 
 
 def _fail(reason, i, j, u, stat, thr, n_tests, *, witness=False) -> dict:

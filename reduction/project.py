@@ -250,6 +250,10 @@ def verify_policy(model: TransitionModel, policy_full, J_star=None, *, atol: flo
     if np.any(mu >= model.n_actions):
         i = int(np.flatnonzero(mu >= model.n_actions)[0])
         raise ReductionError(f"policy at state {i} {model.state_label(i)} is {int(mu[i])}, outside 0..{model.n_actions - 1}")
+    if not model.all_enabled:  # a control outside U(i) is no action there: J = inf, never optimal
+        off = ~model.enabled[np.arange(n), np.clip(mu, 0, None)] & ~model.terminal
+        undefined = undefined | off
+        mu = np.where(off | (mu < 0), np.argmax(model.enabled, axis=1), mu)
     J_mu = model.evaluate_policy(np.where(mu < 0, 0, mu))
     J_mu[undefined] = np.inf
     fin_s, fin_m = np.isfinite(J_star), np.isfinite(J_mu)

@@ -132,15 +132,22 @@ def _reduce(model: TransitionModel, part: Partition, counts: str = "sum", *, fir
     size = part.sizes.astype(float)
     rule = "mean over members"
     counts_r = None
+    enabled_r = None
     if first is not None and (model.counts is None or counts == "ignore"):
         rows = (np.asarray(first)[:, None] * m + np.arange(m)).ravel()
         P_r = aggregate_columns(model.P[rows], block, nb)
         cost_r = model.cost[first].ravel().astype(float)
+        enabled_r = None if model.all_enabled else model.enabled[first]
         rule = "first member's rows (every member's rows equal them exactly)"
     else:
         red_row = (block[:, None] * m + np.arange(m)).ravel()
         S = sp.csr_matrix((np.ones(n * m), (red_row, np.arange(n * m))), shape=(nb * m, n * m))
         inv_size = np.repeat(1.0 / size, m)
+        if not model.all_enabled:
+            # U(block) = union of its members' U(i); each control's row is the mean over the members enabling it
+            n_on = np.bincount(red_row, weights=model.enabled.ravel().astype(float), minlength=nb * m)
+            enabled_r = (n_on > 0).reshape(nb, m)
+            inv_size = np.where(n_on > 0, 1.0 / np.maximum(n_on, 1.0), 0.0)
         P_mean = (sp.diags(inv_size) @ (S @ aggregate_columns(model.P, block, nb))).tocsr()
         cost_mean = np.bincount(red_row, weights=model.cost.ravel(), minlength=nb * m) * inv_size
         P_r, cost_r = P_mean, cost_mean
@@ -162,6 +169,8 @@ def _reduce(model: TransitionModel, part: Partition, counts: str = "sum", *, fir
                               shape=(nb * m, nb))
         P_r = (sp.diags((~trows).astype(float)) @ P_r + loops).tocsr()
         cost_r = np.where(trows, 0.0, cost_r)
+        if enabled_r is not None:
+            enabled_r = enabled_r | terminal_r[:, None]  # terminal blocks: every control a cost-free self-loop
     P_r.eliminate_zeros()
     meta = {
         "builder": "reduction.reduce_model",
@@ -172,5 +181,5 @@ def _reduce(model: TransitionModel, part: Partition, counts: str = "sum", *, fir
         "source": dict(model.meta),
     }
     reduced = TransitionModel(part.grid, part.cells, model.actions, P_r, cost_r.reshape(nb, m), terminal_r,
-                              counts=counts_r, meta=meta)
+                              counts=counts_r, meta=meta, enabled=enabled_r)
     return Reduction(reduced, part.keep, part.drop, block, part)

@@ -598,10 +598,14 @@ class _Search:
         else:
             _, red, sol, verified = chosen
         J_full = self.star["J"] if self.star else red.lift_values(sol.J)
+        J_red, mu_red = np.asarray(sol.J), np.asarray(sol.policy)
+        if chosen is None:  # sol is the full model's, in its state order; the identity quotient orders by cell
+            J_red, mu_red = np.empty_like(J_red), np.empty_like(mu_red)
+            J_red[red.block], mu_red[red.block] = sol.J, sol.policy
         cands = tuple(self.rows[k] for k in sorted(self.rows, key=self.order))
         return SearchReport(red.drop, red.keep, red.model, verified, red, cands, model.n_states, red.model.n_states,
-                            self.mode, float(o.alpha), float(o.atol), np.asarray(sol.J), np.asarray(sol.policy),
-                            red.lift_policy(sol.policy), J_full, self.exhaustive, t2 - t0,
+                            self.mode, float(o.alpha), float(o.atol), J_red, mu_red,
+                            red.lift_policy(mu_red), J_full, self.exhaustive, t2 - t0,
                             {"solve_full": self.star.get("seconds", 0.0), "candidates": t1 - t0,
                              "verify": t2 - t1, "full_solved": bool(self.star)},
                             self.tests.get(chosen[0]) if chosen is not None else None)
