@@ -56,7 +56,7 @@ def live_states(model: TransitionModel, P: sp.csr_matrix | None = None) -> tuple
         bad_entry = out[P.indices]
         row_bad = np.zeros(P.shape[0], dtype=bool)
         row_bad[rows[bad_entry]] = True
-        allowed = ~row_bad
+        allowed = ~row_bad & (np.diff(P.indptr) > 0)  # a disabled action's row is empty: never allowed
         new = reach_mask(P, m, T, keep=allowed[rows]) & live
         if np.array_equal(new, live):
             return live, allowed
@@ -86,13 +86,23 @@ def reaches_terminal(model: TransitionModel) -> np.ndarray:
     return reach_mask(P, model.n_actions, np.asarray(model.terminal))
 
 
+def masked_cost(model: TransitionModel) -> np.ndarray:
+    """``model.cost`` with ``inf`` at disabled actions (``TransitionModel.enabled``).
+
+    A disabled action's row of ``P`` is empty: with cost 0 its backup would read as a free exit.
+    With ``inf`` every ``Q`` there is ``inf`` and no minimum picks it.
+    """
+    cost = np.asarray(model.cost)
+    return cost if model.all_enabled else np.where(model.enabled, cost, np.inf)
+
+
 def q_from_J(P: sp.csr_matrix, cost: np.ndarray, terminal: np.ndarray, J: np.ndarray) -> np.ndarray:
     """``Q[i, u] = cost[i, u] + sum_j p_ij(u) J[j]`` with ``inf`` propagating; 0 at terminal states.
 
     ``P`` must hold positive entries only (so ``p * inf`` never meets ``0 * inf``).
     """
     n, m = cost.shape
-    if P.nnz == P.shape[0]:  # deterministic: one successor per row
+    if P.nnz == P.shape[0] and np.all(np.diff(P.indptr) == 1):  # deterministic: one successor per row
         Q = np.take(J, P.indices).reshape(n, m)
     else:
         Q = (P @ J).reshape(n, m)

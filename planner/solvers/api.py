@@ -6,7 +6,7 @@ import numpy as np
 
 from models.errors import ModelError
 from models.transition import TransitionModel
-from planner.solvers._core import TIE_RTOL, greedy_policy_from_q, positive_P, q_from_J
+from planner.solvers._core import TIE_RTOL, greedy_policy_from_q, masked_cost, positive_P, q_from_J
 from planner.solvers._core import bellman_residual as _bellman_residual
 from planner.solvers.graph import GraphOptions, graph_shortest_paths
 from planner.solvers.mpi import ModifiedPolicyIterationOptions, modified_policy_iteration
@@ -70,7 +70,7 @@ def solve(model: TransitionModel, method: str = "auto", *,
                 raise ModelError(f"options must be one of {[v.__name__ for v in _OPTIONS.values()]}, "
                                  f"got {type(options).__name__}")
         else:
-            method = "graph" if model.P.nnz == model.P.shape[0] else "modified_policy_iteration"
+            method = "graph" if model.is_deterministic else "modified_policy_iteration"
     if options is not None and not isinstance(options, _OPTIONS[method]):
         raise ModelError(f"method {method!r} takes {_OPTIONS[method].__name__}, got {type(options).__name__}")
     if method == "graph":
@@ -105,8 +105,9 @@ def greedy_policy(model: TransitionModel, J: np.ndarray, *, tie_rtol: float = TI
         raise ModelError(f"J must have shape ({model.n_states},), got {J.shape}")
     P = positive_P(model)
     T = np.asarray(model.terminal)
-    Q = q_from_J(P, np.asarray(model.cost), T, J)
-    return greedy_policy_from_q(P, np.asarray(model.cost), T, J, Q, tie_rtol=tie_rtol)
+    cost = masked_cost(model)
+    Q = q_from_J(P, cost, T, J)
+    return greedy_policy_from_q(P, cost, T, J, Q, tie_rtol=tie_rtol)
 
 
 def bellman_residual(model: TransitionModel, J: np.ndarray) -> float:
@@ -121,4 +122,4 @@ def bellman_residual(model: TransitionModel, J: np.ndarray) -> float:
     J = np.asarray(J, dtype=float)
     if J.shape != (model.n_states,):
         raise ModelError(f"J must have shape ({model.n_states},), got {J.shape}")
-    return _bellman_residual(positive_P(model), np.asarray(model.cost), np.asarray(model.terminal), J)
+    return _bellman_residual(positive_P(model), masked_cost(model), np.asarray(model.terminal), J)

@@ -21,6 +21,7 @@ from planner.solvers._core import (
     TIE_RTOL,
     entry_rows,
     greedy_policy_from_q,
+    masked_cost,
     positive_P,
     q_from_J,
 )
@@ -116,10 +117,10 @@ def graph_view(model: TransitionModel, *, multigraph: bool = False) -> nx.DiGrap
 
 
 def _require_deterministic(model: TransitionModel) -> None:
-    # Every row has >= 1 entry (rows sum to one), so nnz == rows means exactly one each.
-    if model.P.nnz != model.P.shape[0]:
+    # Every enabled row has >= 1 entry (rows sum to one), a disabled one none.
+    if not model.is_deterministic:
         counts = np.diff(model.P.indptr)
-        row = int(np.flatnonzero(counts != 1)[0])
+        row = int(np.flatnonzero((counts != 1) & model.enabled.ravel())[0])
         i, u = divmod(row, model.n_actions)
         raise ModelError(f"method 'graph' needs a deterministic model, but state {i} {model.state_label(i)} "
                          f"action {u} ({model.actions[u]!r}) has {int(counts[row])} successors; "
@@ -128,7 +129,7 @@ def _require_deterministic(model: TransitionModel) -> None:
 
 def _dijkstra_scipy(model: TransitionModel) -> np.ndarray:
     P = model.P
-    R = reversed_state_graph(P, model.n_actions, weights=np.asarray(model.cost).reshape(-1))
+    R = reversed_state_graph(P, model.n_actions, weights=np.asarray(model.cost).reshape(-1)[entry_rows(P)])
     return csgraph.dijkstra(R, directed=True, indices=np.flatnonzero(model.terminal), min_only=True)
 
 
@@ -136,9 +137,10 @@ def _dijkstra_networkx(model: TransitionModel) -> np.ndarray:
     P = model.P
     m = model.n_actions
     n = model.n_states
-    src = np.arange(P.shape[0]) // m
+    rows = entry_rows(P)  # one entry per enabled row (disabled rows are empty)
+    src = rows // m
     dst = P.indices
-    w = np.asarray(model.cost).reshape(-1)
+    w = np.asarray(model.cost).reshape(-1)[rows]
     # Reversed edges j -> i; keep the cheapest of parallel edges (added last wins in a DiGraph).
     order = np.lexsort((-w, src, dst))
     R = nx.DiGraph()
@@ -188,7 +190,7 @@ def graph_shortest_paths(model: TransitionModel, options: GraphOptions | None = 
         J = _dijkstra_scipy(model) if opts.backend == "scipy" else _dijkstra_networkx(model)
     terminal = np.asarray(model.terminal)
     J[terminal] = 0.0
-    cost = np.asarray(model.cost)
+    cost = masked_cost(model)
     # Dijkstra's d[i] is min over in-edges of d[j] + w with the same float additions as Q: min_u Q == J.
     if model.n_states >= _COMPILED_MIN_STATES and not _zero_cost_ties(cost, terminal, J, opts.tie_rtol):
         from planner.solvers import _ssp_kernels as K  # one compiled pass instead of five array passes
@@ -277,7 +279,10 @@ def policy_path(model: TransitionModel, policy: np.ndarray, start: int, *, max_s
             raise ModelError(f"policy has no action ({u}) at state {i} {model.state_label(i)} before the goal")
         if len(path) > cap:
             raise ModelError(f"no terminal state within {cap} steps from state {start}")
-        i = int(dst[i * model.n_actions + u])
+        if not model.enabled[i, u]:
+            raise ModelError(f"policy picks action {u} ({model.actions[u]!r}) at state {i} {model.state_label(i)}, "
+                             f"where it is disabled")
+        i = int(dst[model.P.indptr[i * model.n_actions + u]])  # disabled rows are empty: index by the row pointer
         if i in seen:
             raise ModelError(f"policy loops at state {i} {model.state_label(i)} without reaching the goal")
         seen.add(i)

@@ -38,7 +38,7 @@ import numpy as np
 
 from models.errors import ModelError
 from models.transition import TransitionModel
-from planner.solvers._core import TIE_RTOL, _column_min, greedy_policy_from_q, positive_P, q_from_J
+from planner.solvers._core import TIE_RTOL, _column_min, greedy_policy_from_q, masked_cost, positive_P, q_from_J
 from planner.solvers.result import SolveResult, SolveStats
 
 __all__ = ["ModifiedPolicyIterationOptions", "modified_policy_iteration"]
@@ -217,12 +217,14 @@ def modified_policy_iteration(model: TransitionModel,
         return policy_iteration(model)
     from planner.solvers import _ssp_kernels as K  # numba: loaded (and compiled or read from cache) on first use
 
-    cost2 = np.asarray(model.cost)
+    cost2 = masked_cost(model)
     cost = cost2.reshape(-1)
     T = np.ascontiguousarray(model.terminal, dtype=bool)
     rrow = np.empty(P.nnz, dtype=np.int32)
     rptr = K.reverse_entries(P.indptr, P.indices, n, m, rrow)
     live, allowed, order, level = K.prob1e(P.indptr, P.indices, rptr, rrow, m, T)
+    if not model.all_enabled:
+        allowed &= np.diff(P.indptr) > 0  # a disabled action's row is empty: never allowed
     del rrow, rptr
     mu_all = K.descending_policy(P.indptr, P.indices, P.data, cost, m, allowed, live, T, level)
     work = order[~T[order]]

@@ -35,6 +35,7 @@ from planner.solvers._core import (
     entry_rows,
     greedy_policy_from_q,
     live_states,
+    masked_cost,
     positive_P,
     q_from_J,
 )
@@ -130,7 +131,7 @@ def policy_iteration(model: TransitionModel, options: PolicyIterationOptions | N
     t0 = time.perf_counter()
     n, m = model.n_states, model.n_actions
     P = positive_P(model)
-    cost = np.asarray(model.cost)
+    cost = masked_cost(model)
     T = np.asarray(model.terminal)
     live, allowed = live_states(model, P)
     work = np.flatnonzero(live & ~T)

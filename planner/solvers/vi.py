@@ -18,7 +18,15 @@ import scipy.sparse as sp
 
 from models.errors import ModelError
 from models.transition import TransitionModel
-from planner.solvers._core import TIE_RTOL, _column_min, greedy_policy_from_q, live_states, positive_P, q_from_J
+from planner.solvers._core import (
+    TIE_RTOL,
+    _column_min,
+    greedy_policy_from_q,
+    live_states,
+    masked_cost,
+    positive_P,
+    q_from_J,
+)
 from planner.solvers.result import SolveResult, SolveStats
 
 __all__ = ["ValueIterationOptions", "value_iteration", "VI_SWEEPS", "VI_ORDERS"]
@@ -109,7 +117,7 @@ def _initial_J(model: TransitionModel, J0, live: np.ndarray, large: float) -> np
     if np.any(np.isnan(J)) or np.any(J < 0):
         i = int(np.flatnonzero(np.isnan(J) | (J < 0))[0])
         raise ModelError(f"J0 at state {i} {model.state_label(i)} is {J[i]!r}; need a value >= 0 or inf")
-    if model.P.nnz != model.P.shape[0]:  # stochastic
+    if not model.is_deterministic:
         J[np.isinf(J)] = large
     J[~live] = np.inf
     J[np.asarray(model.terminal)] = 0.0
@@ -165,7 +173,7 @@ def value_iteration(model: TransitionModel, options: ValueIterationOptions | Non
     t0 = time.perf_counter()
     m = model.n_actions
     P = positive_P(model)
-    cost = np.asarray(model.cost)
+    cost = masked_cost(model)
     T = np.asarray(model.terminal)
     live, _ = live_states(model, P)
     work = np.flatnonzero(live & ~T)
@@ -181,7 +189,7 @@ def value_iteration(model: TransitionModel, options: ValueIterationOptions | Non
     gs = None
     if ref is not None and _matches(J, ref, opts.atol):
         converged, residual = True, 0.0
-    one_successor = Pw.nnz == Pw.shape[0]  # deterministic: gather instead of a sparse product
+    one_successor = bool(np.all(np.diff(Pw.indptr) == 1))  # deterministic: gather instead of a sparse product
     while not converged and sweeps < int(opts.max_sweeps):
         if opts.sweep == "jacobi":
             EJ = np.take(J, Pw.indices) if one_successor else Pw @ J
