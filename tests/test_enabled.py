@@ -191,3 +191,126 @@ def test_prism_export_numbers_choices_per_state(tmp_path):
     assert tra[0] == "3 4 5"
     # state 0's only choice is b, numbered 0; state 1's only choice a, numbered 0
     assert "0 0 2 1.0" in tra and "1 0 0 0.5" in tra and "2 1 2 1.0" in tra
+
+
+# ------------------------------------------------------------------ learners never pick a disabled control
+def _slipgrid() -> TransitionModel:
+    """stormpy's shipped slipgrid.nm (4 x 4, slip 0.4): the border disables moves, 46 of 64 choices enabled."""
+    import os
+
+    import stormpy.examples.files as f
+
+    from models.prism import load_prism
+
+    return load_prism(os.path.join(os.path.dirname(f.__file__), "files", "mdp", "slipgrid.nm"), goal="goal")
+
+
+def test_model_env_reports_the_mask_and_rejects_disabled_actions():
+    from planner.learning.env import ModelEnv, as_gymnasium
+
+    m = masked_model()
+    env = ModelEnv(m, max_steps=10)
+    s, info = env.reset(seed=0, options={"state": 0})
+    np.testing.assert_array_equal(info["action_mask"], [0, 1])
+    assert info["action_mask"].dtype == np.int8
+    with pytest.raises(ModelError, match=r"action 0 \('a'\) is disabled in state 0"):
+        env.step(0)
+    s, cost, terminated, truncated, info = env.step(1)
+    assert (s, cost, terminated) == (2, 3.0, True)
+    np.testing.assert_array_equal(info["action_mask"], [1, 1])
+    g = as_gymnasium(ModelEnv(m, max_steps=10))
+    _, info = g.reset(seed=1)
+    assert "action_mask" in info
+
+
+@pytest.mark.parametrize("make", [masked_model, _slipgrid])
+def test_q_learning_never_picks_a_disabled_action(make):
+    from planner.learning.qlearning import QLearningOptions, compile_problem, q_learning, run_compiled
+    from planner.solvers import solve
+
+    m = make()
+    # a small learning rate: with the default 0.6 the stochastic rows keep Q jumping by more than any tolerance
+    opts = QLearningOptions(gamma=0.05, criterion="policy", hold=200, max_episodes=50_000, max_steps=500)
+    r = q_learning(m, opts, seed=3)
+    assert r.checks["full"].episodes > 0  # the greedy actions became the optimal ones and stayed
+    off = ~m.enabled & ~m.terminal[:, None]
+    assert np.all(np.isinf(r.Q[off]))  # never updated: never picked, never a target
+    greedy = np.where(m.terminal, -1, r.Q.argmin(axis=1))  # inf at disabled entries: an enabled action
+    np.testing.assert_allclose(m.evaluate_policy(greedy), solve(m).J)  # and an optimal one
+    # the compiled kernel and its Python twin agree on the masked model, draw for draw
+    small = QLearningOptions(criterion="value", tol=0.5, hold=5, max_episodes=40, max_steps=200)
+    prob = compile_problem(m, small)
+    a = run_compiled(prob, 12345, engine="numba")
+    b = run_compiled(prob, 12345, engine="python")
+    np.testing.assert_array_equal(a.Q, b.Q)
+    assert (a.episodes, a.steps) == (b.episodes, b.steps)
+
+
+def test_q_learning_env_and_model_based_learner_honour_the_mask():
+    from planner.learning.env import ModelEnv
+    from planner.learning.model_based import ModelLearnerOptions, model_based_learning
+    from planner.learning.qlearning import QLearningOptions, q_learning_env
+
+    m = _slipgrid()
+    # ModelEnv raises on a disabled action: a run that completes never picked one
+    Q, steps = q_learning_env(ModelEnv(m, max_steps=200), QLearningOptions(), episodes=200, seed=0)
+    assert np.all(Q[~m.enabled & ~m.terminal[:, None]] == QLearningOptions().q0)
+    r = model_based_learning(m, ModelLearnerOptions(hold=20, max_episodes=3000, max_steps=200), seed=0)
+    assert r.checks["full"].episodes > 0
+    assert not np.any(r.counts.sum(axis=2)[~m.enabled])  # no disabled pair was ever tried
+
+
+# ------------------------------------------------------------------ the file format
+def test_masked_model_round_trips_through_a_version_2_file(tmp_path):
+    import zipfile
+
+    from models.io import load_model, read_model_arrays, save_model
+
+    m = masked_model()
+    path = save_model(m, tmp_path / "m.npz")
+    header, arrays = read_model_arrays(path)
+    assert header["format_version"] == 2 and header["has_enabled"] is True
+    np.testing.assert_array_equal(arrays["enabled"], m.enabled)
+    back = load_model(path)
+    assert models_equal(back, m) and not back.all_enabled
+    assert save_model(back, tmp_path / "again.npz").read_bytes() == path.read_bytes()
+    assert "enabled.npy" in zipfile.ZipFile(path).namelist()
+
+
+def test_all_enabled_models_are_written_as_version_1_without_the_member(tmp_path):
+    import zipfile
+
+    from models.io import load_model, read_model_arrays, save_model
+
+    m = paper_maze()
+    path = save_model(m, tmp_path / "maze.npz")
+    header, _ = read_model_arrays(path)
+    assert header["format_version"] == 1 and "has_enabled" not in header  # what stmplan wrote before U(i)
+    assert "enabled.npy" not in zipfile.ZipFile(path).namelist()
+    assert models_equal(load_model(path), m)
+
+
+def test_file_whose_enabled_contradicts_P_is_refused(tmp_path):
+    import io
+    import zipfile
+
+    from models.errors import ModelFileError
+    from models.io import load_model, save_model
+
+    path = save_model(masked_model(), tmp_path / "m.npz")
+    members = {i.filename: zipfile.ZipFile(path).read(i.filename) for i in zipfile.ZipFile(path).infolist()}
+    buf = io.BytesIO()
+    np.save(buf, np.array([[True, False], [True, False], [True, True]]), allow_pickle=False)  # state 0: a, not b
+    members["enabled.npy"] = buf.getvalue()
+    bad = tmp_path / "bad.npz"
+    with zipfile.ZipFile(bad, "w") as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+    with pytest.raises(ModelFileError, match=r"state 0 .* action 0 \('a'\) sum to 0.0|action 1 \('b'\) is disabled"):
+        load_model(bad)
+    del members["enabled.npy"]
+    with zipfile.ZipFile(bad, "w") as zf:
+        for name, data in members.items():
+            zf.writestr(name, data)
+    with pytest.raises(ModelFileError, match=r"announces control sets but array 'enabled' is missing"):
+        load_model(bad)
