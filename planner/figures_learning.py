@@ -109,8 +109,6 @@ def plot_ratio_vs_n(result, path, *, title: str | None = None, mark: float = 30.
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from planner.figures import _save
-
     rows = sorted(result.rows, key=lambda r: r["state_ratio"])
     fig, ax = plt.subplots(figsize=(5.4, 4.4), dpi=120)
     n = np.array([r["state_ratio"] for r in rows], dtype=float)
@@ -148,3 +146,15 @@ def plot_ratio_vs_n(result, path, *, title: str | None = None, mark: float = 30.
     ax.set_title(title or f"SCARA Q-learning ratio against N (alpha levels {levels})", fontsize=9)
     ax.legend(fontsize=7, loc="upper left")
     return _save(fig, path)
+
+
+def _save(fig, path) -> Path:
+    """Write ``fig`` as a PNG at ``path`` (folders created, ``tight_layout`` first) and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

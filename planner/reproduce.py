@@ -113,7 +113,7 @@ def scara_figures(planner, out: Path, *, simulator=None, refine: bool = True, na
     from models.scara.closed_loop import run_closed_loop
     from models.scara.config import wall_rectangles
     from models.scara.extract import config_from_meta
-    from planner.figures import cost_distribution, plot_cost_distribution, plot_motion
+    from models.scara.figures import cost_distribution, plot_cost_distribution, plot_motion
 
     out = Path(out)
     config = config_from_meta(planner.model.meta)
@@ -146,7 +146,7 @@ def scara_figures(planner, out: Path, *, simulator=None, refine: bool = True, na
                  f"{status} in {ex.steps} steps")
         path = out / f"{name}_motion_{start['x']:.2f}_{start['y']:.2f}.png".replace("0.", "0")
         result["paths"][name] = plot_motion(
-            ex.q, ex.peg_xy, path, link_lengths=config.arm.link_lengths, base=config.arm.base, walls=walls,
+            ex.q, ex.peg_xy, path, config=config, walls=walls,
             peg_radius=config.arm.peg_radius, goal=_goal_xy(config),
             refined_xy=_refined_xy(refined),
             title=title, zoom=_zoom(config), controls=ex.controls)
@@ -339,7 +339,7 @@ def _maze_stage(o: ReproduceOptions, out: Path) -> dict[str, Any]:
 
 
 def _scara_study_stage(o: ReproduceOptions, model, out: Path) -> dict[str, Any]:
-    from planner.figures import plot_scara_study
+    from models.scara.figures import plot_scara_study
     from planner.scara_study import ScaraStudyOptions, scara_study
 
     r = scara_study(model, ScaraStudyOptions(runs=o.resolved("scara_runs"), seed=o.seed, workers=o.workers))

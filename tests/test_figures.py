@@ -8,9 +8,9 @@ import scipy.sparse as sp
 
 from models.grid import Coordinate, StateGrid
 from models.scara.config import ScaraConfig, wall_rectangles
-from models.scara.kinematics import inverse, link_points
+from models.scara.figures import as_rect, cost_distribution, plot_cost_distribution, plot_motion
+from models.scara.kinematics import inverse
 from models.transition import TransitionModel
-from planner.figures import arm_points, as_rect, cost_distribution, plot_cost_distribution, plot_motion
 
 
 def _png_is_a_picture(path) -> None:
@@ -66,10 +66,8 @@ def test_fig6_png(tmp_path):
     _png_is_a_picture(out)
 
 
-def test_arm_points_match_kinematics():
+def test_as_rect_reads_tuples_and_rectangles():
     cfg = ScaraConfig()
-    q = inverse(cfg, 0.31, 0.28, np.pi / 2)
-    np.testing.assert_allclose(arm_points(q, cfg.arm.link_lengths, cfg.arm.base), link_points(cfg, q), atol=1e-12)
     assert as_rect(wall_rectangles(cfg)[0]) == as_rect(tuple(as_rect(wall_rectangles(cfg)[0])))
 
 
@@ -77,8 +75,8 @@ def test_fig7_png(tmp_path):
     cfg = ScaraConfig()
     peg = np.array([[0.28, 0.28], [0.31, 0.31], [0.34, 0.34], [0.37, 0.34], [0.40, 0.37], [0.40, 0.40]])
     q = np.array([inverse(cfg, x, y, np.pi / 2) for x, y in peg])
-    out = plot_motion(q, peg, tmp_path / "fig7.png", link_lengths=cfg.arm.link_lengths,
+    out = plot_motion(q, peg, tmp_path / "fig7.png", config=cfg,
                       walls=wall_rectangles(cfg), goal=(0.40, 0.40), refined_xy=peg + 0.001, title="test: 5 steps")
     _png_is_a_picture(out)
     with pytest.raises(ValueError, match="must agree"):
-        plot_motion(q, peg[:-1], tmp_path / "bad.png", link_lengths=cfg.arm.link_lengths)
+        plot_motion(q, peg[:-1], tmp_path / "bad.png", config=cfg)

@@ -29,8 +29,6 @@ LONG_ALLOWED = {
 DUPLICATES_ALLOWED = {
     # planner.solvers: the engine's residual and the API's (different signatures; H3's files)
     "bellman_residual": {"planner/solvers/_core.py", "planner/solvers/api.py"},
-    # the second forward kinematics of issue 15, in the figure code (H6's file); models.scara.kinematics keeps it
-    "arm_points": {"models/scara/kinematics.py", "planner/figures.py"},
     # the same role in two system packages (H5's and H6's files); rename one or both (e.g. scara_/gym_ prefixes)
     "config_from_dict": {"models/gym/config.py", "models/scara/config.py"},
     "config_to_dict": {"models/gym/config.py", "models/scara/config.py"},

@@ -176,7 +176,7 @@ def test_cli_prints_the_bound(tmp_path, capsys):
 
 # ----------------------------------------------------------------- issue 15: one Eq. 6, options, unique names
 def test_one_eq6_for_reduction_learning_and_figures():
-    from planner.figures import cost_distribution
+    from models.scara.figures import cost_distribution
     from planner.learning.projection import blocks_for, eq6
     from reduction import project_blocks, project_values
 

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
+from models.scara.config import ScaraConfig
 from models.transition import TransitionModel
 
-__all__ = ["CostDistribution", "cost_distribution", "plot_cost_distribution", "plot_motion", "plot_scara_study", "arm_points",
-           "as_rect"]
+__all__ = ["CostDistribution", "cost_distribution", "plot_cost_distribution", "plot_motion", "plot_scara_study", "as_rect"]
 
 #: A wall as an axis-aligned rectangle ``(x_min, y_min, x_max, y_max)`` in metres.
 Rect = tuple[float, float, float, float]
@@ -201,34 +201,14 @@ def plot_cost_distribution(
     return _save(fig, path, tight=False)
 
 
-def arm_points(q: np.ndarray, link_lengths: Sequence[float], base: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
-    """Joint positions of a planar serial arm: base, every joint, and the hand (``(n_links + 1, 2)``).
-
-    Parameters
-    ----------
-    q : float array, shape (n_links,)
-        Joint angles, each relative to the previous link.
-    link_lengths : sequence of float
-    base : (x, y)
-    """
-    q = np.asarray(q, dtype=float)
-    lengths = np.asarray(link_lengths, dtype=float)
-    if q.shape != lengths.shape:
-        raise ValueError(f"{q.size} joint angles for {lengths.size} links")
-    ang = np.cumsum(q)
-    steps = np.stack([lengths * np.cos(ang), lengths * np.sin(ang)], axis=1)
-    return np.vstack([np.asarray(base, dtype=float), np.asarray(base, dtype=float) + np.cumsum(steps, axis=0)])
-
-
 def plot_motion(
     joint_angles: np.ndarray,
     peg_xy: np.ndarray,
     path: str | Path,
     *,
-    link_lengths: Sequence[float],
+    config: ScaraConfig,
     walls: Sequence[Rect] = (),
     peg_radius: float = 0.01,
-    base: tuple[float, float] = (0.0, 0.0),
     goal: tuple[float, float] | None = None,
     refined_xy: np.ndarray | None = None,
     title: str | None = None,
@@ -245,7 +225,8 @@ def plot_motion(
         Measured peg centre after every step.
     path : path-like
         PNG to write.
-    link_lengths : sequence of float
+    config : ScaraConfig
+        The arm drawn (link lengths and base; forward kinematics :func:`models.scara.kinematics.arm_points`).
     walls : sequence of (x_min, y_min, x_max, y_max)
     refined_xy : float array, shape (k, 2), optional
         A continuous (refined) peg path drawn over the stepwise one.
@@ -264,6 +245,9 @@ def plot_motion(
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle
 
+    from models.scara.kinematics import arm_points
+
+    base = tuple(float(b) for b in config.arm.base)
     q = np.asarray(joint_angles, dtype=float)
     peg = np.asarray(peg_xy, dtype=float)
     if q.ndim != 2 or peg.shape != (q.shape[0], 2):
@@ -277,7 +261,7 @@ def plot_motion(
     for ax, close in ((ax0, False), (ax1, True)):
         _draw_walls(ax, walls, zorder=1)
         for k in range(steps + 1):
-            pts = arm_points(q[k], link_lengths, base)
+            pts = arm_points(config, q[k])
             col = cmap(0.85 * k / max(steps, 1))
             ax.plot(pts[:, 0], pts[:, 1], "-", color=col, lw=2.2 if close else 1.6, alpha=0.85, zorder=2,
                     solid_capstyle="round")
@@ -296,7 +280,7 @@ def plot_motion(
         ax.set_aspect("equal")
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
-    allpts = np.vstack([arm_points(qk, link_lengths, base) for qk in q] + [peg])
+    allpts = np.vstack([arm_points(config, qk) for qk in q] + [peg])
     lo, hi = allpts.min(axis=0) - 0.05, allpts.max(axis=0) + 0.05
     for x0, y0, x1, y1 in (as_rect(w) for w in walls):  # show the walls near the arm, not a far-away boundary
         if x0 < hi[0] and x1 > lo[0] and y0 < hi[1] + 0.1 and y1 > lo[1]:
@@ -318,7 +302,7 @@ def plot_motion(
 def plot_scara_study(result, path: str | Path) -> Path:
     """Scatter of 9-D against 4-D episodes to convergence, one point per run (log-log).
 
-    ``result`` is a :class:`planner.scara_study.ScaraStudyResult`.
+    ``result`` is a :class:`models.scara.study.ScaraStudyResult`.
     """
     import matplotlib
 

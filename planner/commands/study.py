@@ -151,7 +151,7 @@ def run_scara(args) -> int:
                          f"are {list(model.coordinate_names)}")
     res = scara_study(model, opts)
     if args.plot:
-        from planner.figures import plot_scara_study
+        from models.scara.figures import plot_scara_study
 
         plot_scara_study(res, args.plot)
     if args.json:
