@@ -35,8 +35,6 @@ _LAZY: dict[str, str] = {
     "PlanningError": "planner.api",
     "ReproduceOptions": "planner.reproduce",
     "run_reproduce": "planner.reproduce",
-    "ScaraStudyOptions": "planner.scara_study",
-    "scara_study": "planner.scara_study",
     "ModelEnv": "planner.learning.env",
     "as_gymnasium": "planner.learning.env",
     "QLearningOptions": "planner.learning.qlearning",

@@ -86,7 +86,7 @@ def _decade(lo: float, hi: float) -> tuple[float, float]:
 
 
 def plot_ratio_vs_n(result, path, *, title: str | None = None, mark: float = 30.0) -> Path:
-    """The SCARA 9-D / 4-D episode ratio against the state ratio ``N`` (:func:`planner.scara_study.scara_n_study`).
+    """The SCARA 9-D / 4-D episode ratio against the state ratio ``N`` (:func:`models.scara.study.scara_n_study`).
 
     Per reduced reading: the median ratio over the runs (markers, line) and its range (min to max, bars),
     with the line ratio = ``N`` (the paper's "more than N times") and the paper's "about 30" (dashed).

@@ -298,7 +298,7 @@ def _plan_stage(planner, rplanner) -> dict[str, Any]:
 
 def _drake_stage(o: ReproduceOptions, planner, out: Path) -> dict[str, Any]:
     """Figs. 6-8 (PNG), both plans executed closed loop (and refined), and the Meshcat pages fig7/fig8.html."""
-    from planner.animation import page_json, write_scara_animations
+    from models.scara.pages import page_json, write_scara_animations
 
     figs = scara_figures(planner, out, refine=o.refine, log=o.log)
     execution = {}
@@ -340,7 +340,7 @@ def _maze_stage(o: ReproduceOptions, out: Path) -> dict[str, Any]:
 
 def _scara_study_stage(o: ReproduceOptions, model, out: Path) -> dict[str, Any]:
     from models.scara.figures import plot_scara_study
-    from planner.scara_study import ScaraStudyOptions, scara_study
+    from models.scara.study import ScaraStudyOptions, scara_study
 
     r = scara_study(model, ScaraStudyOptions(runs=o.resolved("scara_runs"), seed=o.seed, workers=o.workers))
     path = plot_scara_study(r, out / "scara_qlearning_9d_vs_4d.png")
@@ -360,8 +360,8 @@ def _scara_study_stage(o: ReproduceOptions, model, out: Path) -> dict[str, Any]:
 
 
 def _scara_n_stage(o: ReproduceOptions, levels: tuple[int, ...], out: Path) -> dict[str, Any]:
+    from models.scara.study import ScaraNStudyOptions, ScaraStudyOptions, scara_n_study
     from planner.figures_learning import plot_ratio_vs_n
-    from planner.scara_study import ScaraNStudyOptions, ScaraStudyOptions, scara_n_study
 
     r = scara_n_study(ScaraNStudyOptions(levels=levels, study=ScaraStudyOptions(runs=o.resolved("scara_runs"),
                                                                                seed=o.seed, workers=o.workers),

@@ -137,7 +137,7 @@ def test_animate_cli_needs_a_scara_model(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_page_is_one_self_contained_file(k1, tmp_path):
-    from planner.animation import scara_animation
+    from models.scara.pages import scara_animation
     from planner.api import Planner
 
     page = scara_animation(Planner(k1[0]), {"x": 0.28, "y": 0.28}, tmp_path / "fig7.html")

@@ -15,7 +15,7 @@ import pytest
 from models.grid import Coordinate, StateGrid
 from models.maze import grid_maze
 from models.scara.config import ConfigError, ScaraConfig, with_alpha_levels
-from planner.scara_study import ScaraNStudyOptions, ScaraStudyOptions, scara_n_study
+from models.scara.study import ScaraNStudyOptions, ScaraStudyOptions, scara_n_study
 
 
 def stand_in(config, *, samples, seed, cache_dir=None, workers=None, progress=False):

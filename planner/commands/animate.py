@@ -18,7 +18,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from planner.animation import scara_animation
+    from models.scara.pages import scara_animation
     from planner.api import Planner, PlannerOptions
     from planner.commands.plan import parse_start
 

@@ -48,7 +48,7 @@ def register(subparsers) -> None:
     v.add_argument("--json", action="store_true", help="print the result as JSON")
     v.set_defaults(func=run_maze_vi)
 
-    from planner.scara_study import ScaraStudyOptions
+    from models.scara.study import ScaraStudyOptions
 
     d = ScaraStudyOptions()
     s = sub.add_parser("scara", help="paired Q-learning runs on an extracted SCARA model, 9-D vs reduced space")
@@ -131,7 +131,7 @@ def run_maze(args) -> int:
 def run_scara(args) -> int:
     """Run the paired SCARA study on a model file and print it."""
     from models.io import load_model
-    from planner.scara_study import ScaraStudyOptions, scara_study
+    from models.scara.study import ScaraStudyOptions, scara_study
 
     keep = tuple(k.strip() for k in args.keep.split(",") if k.strip())
     if not keep:
@@ -227,7 +227,7 @@ def _int_list(text: str, flag: str) -> tuple[int, ...]:
 
 def run_scara_n(args) -> int:
     """Run the ratio-against-N study and print its rows."""
-    from planner.scara_study import ScaraNStudyOptions, ScaraStudyOptions, scara_n_study
+    from models.scara.study import ScaraNStudyOptions, ScaraStudyOptions, scara_n_study
 
     if args.runs < 1:
         raise ValueError(f"--runs must be >= 1, got {args.runs}")

@@ -14,7 +14,7 @@ in the reduced space", the caps) is an option.
 
 Example
 -------
->>> from planner.scara_study import ScaraStudyOptions
+>>> from models.scara.study import ScaraStudyOptions
 >>> ScaraStudyOptions().keep
 ('x', 'y', 'fx', 'fy')
 """
