@@ -36,9 +36,9 @@ import numpy as np
 from models import save_model
 from models.extract import extract
 from models.gym.config import load_config
+from models.gym.evaluate import evaluate_model
 from models.gym.rollout import closed_loop
 from models.gym.system import GymSystem
-from planner.evaluate import evaluate_model
 from planner.learning.gym_env import GymEnv
 from planner.learning.qlearning import QLearningOptions, q_learning_env
 

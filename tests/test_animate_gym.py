@@ -65,9 +65,9 @@ def tiny(tmp_path_factory):
 
 
 def test_rendered_episode_is_the_evaluated_episode(tiny):
+    from models.gym.evaluate import cell_policy
     from models.gym.render import render_episode
     from models.gym.rollout import closed_loop
-    from planner.evaluate import cell_policy
     from planner.solvers import solve
 
     _need_pygame()
@@ -140,7 +140,7 @@ def test_evaluate_render_cli(tiny, tmp_path, capsys):
 
 
 def test_value_policy_grid_projects_to_the_first_two_coordinates(tiny):
-    from planner.figures_gym import value_policy_grid
+    from models.gym.figures import value_policy_grid
     from planner.solvers import solve
 
     _, model, _ = tiny

@@ -15,10 +15,10 @@ from models import load_model, save_model
 from models.errors import ModelError
 from models.extract import extract
 from models.gym.config import GymConfigError, config_from_dict, config_to_dict, load_config
+from models.gym.evaluate import evaluate_model
 from models.gym.system import GymSystem
 from models.maze import paper_maze
 from planner.cli import main
-from planner.evaluate import evaluate_model
 from planner.learning.gym_env import GymEnv
 from planner.learning.qlearning import QLearningOptions, q_learning_env
 
@@ -85,7 +85,7 @@ def test_shipped_configs_load_and_round_trip():
 
 
 def test_importing_models_and_models_gym_does_not_import_gymnasium():
-    code = "import sys, models, models.gym, planner.evaluate; print('gymnasium' in sys.modules)"
+    code = "import sys, models, models.gym, models.gym.evaluate; print('gymnasium' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert out.stdout.strip() == "False", out.stderr
 

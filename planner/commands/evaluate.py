@@ -21,7 +21,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from models import load_model
-    from planner.evaluate import evaluate_model
+    from models.gym.evaluate import evaluate_model
 
     if args.episodes < 1:
         raise ValueError(f"--episodes must be >= 1, got {args.episodes}")
@@ -30,7 +30,7 @@ def run(args) -> int:
     model = load_model(args.model)
     shown = None
     if args.render:  # first: a bad suffix or a model that cannot render fails before the episodes run
-        from planner.figures_gym import render_evaluation
+        from models.gym.figures import render_evaluation
 
         shown = render_evaluation(model, args.render, seed=args.seed)
     result = evaluate_model(model, episodes=args.episodes, seed=args.seed)

@@ -148,8 +148,8 @@ def render_evaluation(model, out, *, seed: int = 0, method: str = "auto", fps: f
         Not a Gymnasium model, an environment that cannot render, or another suffix.
     """
     from models.errors import ModelError
+    from models.gym.evaluate import cell_policy, gym_system_of
     from models.gym.render import encode_animation, render_episode, save_animation
-    from planner.evaluate import cell_policy, gym_system_of
     from planner.solvers import solve
 
     out = Path(out)
