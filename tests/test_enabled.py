@@ -314,3 +314,28 @@ def test_file_whose_enabled_contradicts_P_is_refused(tmp_path):
             zf.writestr(name, data)
     with pytest.raises(ModelFileError, match=r"announces control sets but array 'enabled' is missing"):
         load_model(bad)
+
+
+def test_every_solver_honours_the_mask_on_a_large_deterministic_model():
+    """A chain of 60 000 states (past the graph solver's compiled path): ``next`` costs 1, ``exit`` (straight to
+    the goal) costs 0.5 where enabled, at every 1000th state only. J(i) = hops to the next exit state + 0.5."""
+    from planner.solvers import solve
+
+    n = 60_001  # state n - 1 is the goal
+    i = np.arange(n - 1)
+    exits = i % 1000 == 999
+    rows = np.concatenate([i * 2, i[exits] * 2 + 1, [2 * (n - 1), 2 * (n - 1) + 1]])
+    cols = np.concatenate([i + 1, np.full(int(exits.sum()), n - 1), [n - 1, n - 1]])
+    P = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(2 * n, n))
+    cost = np.zeros((n, 2))
+    cost[:-1, 0] = 1.0
+    cost[:-1, 1] = np.where(exits, 0.5, 0.0)
+    enabled = np.ones((n, 2), dtype=bool)
+    enabled[:-1, 1] = exits
+    m = TransitionModel.from_arrays(P, cost, np.r_[np.zeros(n - 1, bool), True], actions=["next", "exit"],
+                                    enabled=enabled)
+    expect = np.r_[(999 - i % 1000) + 0.5, 0.0]  # an exit beats walking on, even in the last stretch
+    for method in ("graph", "policy_iteration", "value_iteration", "modified_policy_iteration"):
+        r = solve(m, method=method)
+        np.testing.assert_allclose(r.J, expect, err_msg=method)
+        assert np.all(m.enabled[np.flatnonzero(r.policy >= 0), r.policy[r.policy >= 0]]), method

@@ -192,7 +192,9 @@ def graph_shortest_paths(model: TransitionModel, options: GraphOptions | None = 
     J[terminal] = 0.0
     cost = masked_cost(model)
     # Dijkstra's d[i] is min over in-edges of d[j] + w with the same float additions as Q: min_u Q == J.
-    if model.n_states >= _COMPILED_MIN_STATES and not _zero_cost_ties(cost, terminal, J, opts.tie_rtol):
+    # (the compiled pass reads one P entry per row: models with disabled actions, whose rows are empty, take the other)
+    if model.n_states >= _COMPILED_MIN_STATES and model.all_enabled and \
+            not _zero_cost_ties(cost, terminal, J, opts.tie_rtol):
         from planner.solvers import _ssp_kernels as K  # one compiled pass instead of five array passes
 
         Q, policy = K.deterministic_q_policy(model.P.indices, cost, J, terminal, model.n_actions,
