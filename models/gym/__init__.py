@@ -2,7 +2,8 @@
 
 Importing this package registers the system ``"gym"`` (:class:`GymSystem`) and does not import
 gymnasium; building a system does. Shipped configs: ``MountainCar-v0``, ``Acrobot-v1``
-(``models/gym/configs``).
+(``models/gym/configs``). :mod:`models.gym.evaluate` runs a model's optimal policy on the real
+environment (``stmplan evaluate``); :mod:`models.gym.figures` draws it (``stmplan evaluate --render``).
 """
 
 from models.gym.config import GymConfig, GymConfigError, load_config, shipped_configs

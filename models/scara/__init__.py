@@ -7,7 +7,14 @@
 * :mod:`models.scara.plant` -- :class:`~models.scara.plant.ScaraSimulator` (the Drake diagram, one step);
 * :mod:`models.scara.system` -- :class:`~models.scara.system.ScaraSystem`, the task as a :class:`models.system.System`;
 * :mod:`models.scara.extract` -- :func:`~models.scara.extract.extract_model` (sampling -> TransitionModel through the
-  generic :func:`models.extract.extract`).
+  generic :func:`models.extract.extract`);
+* :mod:`models.scara.refine` -- the CasADi refinement of a peg path (:func:`~models.scara.refine.refine_path`);
+  :mod:`models.scara.plans` -- a plan refined and replayed in Drake (``stmplan plan --refine``);
+* :mod:`models.scara.figures` -- Figs. 6-8 and the study scatter (matplotlib inside the functions);
+* :mod:`models.scara.study` -- the 9-D / 4-D Q-learning study; :mod:`models.scara.pages` -- the Meshcat pages.
+
+These last modules sit above the generic floors: they use the public API of ``planner`` and
+``reduction`` (never ``planner.commands``), imported inside their functions.
 
 Importing this package never imports pydrake: configuration, kinematics and grid are
 numpy only; :mod:`models.scara.plant` imports Drake, and :mod:`models.scara.extract` imports
