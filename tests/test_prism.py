@@ -202,7 +202,7 @@ def test_cli_import_reduce_and_solve(tmp_path):
     r = run_cli("import", "prism", example("csma2-2.nm"), "--goal", "all_delivered", "-o", str(out), cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "1038 states" in r.stdout and r.stderr == ""
-    r = run_cli("reduce", str(out), "--json", cwd=tmp_path)
+    r = run_cli("reduce", str(out), "--json", "--max-exhaustive", "4", cwd=tmp_path)  # greedy: seconds less
     assert r.returncode == 0, r.stderr
     rep = json.loads(r.stdout)
     assert rep["verified"] is True and rep["dropped"]
