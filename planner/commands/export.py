@@ -30,5 +30,5 @@ def run(args) -> int:
     model = load_model(args.model)
     for path in export(model, out, fmt=args.fmt, basename=args.basename):
         print(path)
-    print(f'check with: Rmin=? [F "goal"] ({model.n_states} states, {model.n_states * model.n_actions} choices)')
+    print(f'check with: Rmin=? [F "goal"] ({model.n_states} states, {int(model.enabled.sum())} choices)')
     return 0
