@@ -22,7 +22,6 @@ MAX_LINES = 100
 # (module path, qualified name) -> why it is still long. Shrink me.
 LONG_ALLOWED = {
     ("models/extract.py", "extract"): "the generic extractor (H1's file)",
-    ("models/scara/refine.py", "refine_path"): "the CasADi refinement (H6's file)",
 }
 
 # public name -> the module paths that define it. Shrink me.

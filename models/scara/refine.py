@@ -619,76 +619,25 @@ def refine_path(waypoints_xy, *, config=None, alpha: float | None = None,
     """
     from models.scara.kinematics import UnreachableError
 
-    if config is None:
-        from models.scara.config import ScaraConfig
-
-        config = ScaraConfig()
-    options = options or RefineOptions()
-    if not isinstance(options, RefineOptions):
-        raise RefineError(f"options must be a RefineOptions, got {type(options).__name__}")
-    if alpha is not None and not (isinstance(alpha, (int, float)) and math.isfinite(alpha)):
-        raise RefineError(f"alpha must be None or a finite angle in radians, got {alpha!r}")
+    config, options = _checked_request(config, alpha, options)
     wp = _clean_waypoints(waypoints_xy)
-    N = options.n_intervals
-    if alpha is None:
-        lo, hi = _alpha_range(config)
-    else:
-        lo = hi = float(alpha)
     try:
         ws = _best_warm_start(config, wp, alpha, options)
     except UnreachableError as exc:
         return _failure("not_solved", f"warm start: {exc}", wp, alpha, options, config)
-    Q = ws.q
 
     misses = _build_nlp.cache_info().misses
     nlp = _build_nlp(config, options)
     build_seconds = nlp.build_seconds if _build_nlp.cache_info().misses > misses else 0.0
-    dyn = nlp.dynamics
-    # Start and goal must satisfy the clearance constraint themselves (the start knot is fixed, the goal
-    # is an equality); otherwise IPOPT would only find out after its iteration limit.
-    for label, point in (("start", wp[0]), ("goal", wp[-1])):
-        c = np.asarray(nlp.clear_fn(1e3 * point)).ravel()
-        if c.min() < 0:
-            wall = nlp.wall_names[int(np.argmin(c))]
-            return _failure("not_solved", f"{label} ({point[0]:g}, {point[1]:g}) lies within the clearance margin "
-                            f"{options.clearance_margin:g} m (square corners) of wall {wall!r}", wp, alpha, options,
-                            config, build_seconds=build_seconds)
-    tau_max = np.asarray(options.torque_limit, dtype=float)
-    v_max = np.asarray(options.velocity_limit, dtype=float)
-    lim = 1.0 - options.derate
+    blocked = _endpoint_in_margin(nlp, wp, options)
+    if blocked:
+        return _failure("not_solved", blocked, wp, alpha, options, config, build_seconds=build_seconds)
 
-    T0 = ws.duration
-    q_mid0 = 0.5 * (ws.q[:-1] + ws.q[1:]) + T0 / N / 8 * (ws.qd[:-1] - ws.qd[1:])
-    x0 = np.concatenate([np.hstack([ws.q, ws.qd / nlp.v_scale, ws.qdd / nlp.a_scale,
-                                    ws.tau / tau_max]).ravel(), q_mid0.ravel(), [T0]])
-
-    lbx = np.full(nlp.n_x, -np.inf)
-    ubx = np.full(nlp.n_x, np.inf)
-    n_knots = _N_PER_KNOT * (N + 1)
-    Zl = lbx[:n_knots].reshape(N + 1, _N_PER_KNOT)
-    Zu = ubx[:n_knots].reshape(N + 1, _N_PER_KNOT)
-    Zl[:, 3:6], Zu[:, 3:6] = -lim, lim
-    Zl[:, 9:12], Zu[:, 9:12] = -lim, lim
-    elbow = config.arm.elbow
-    if elbow > 0:
-        Zl[:, 1], Zu[:, 1] = 1e-3, math.pi - 1e-3
-    else:
-        Zl[:, 1], Zu[:, 1] = -math.pi + 1e-3, -1e-3
-    Zl[0, 0:3] = Zu[0, 0:3] = Q[0]
-    Zl[0, 3:6] = Zu[0, 3:6] = 0.0
-    Zl[N, 3:6] = Zu[N, 3:6] = 0.0
-    if options.duration is not None:
-        lbx[-1] = ubx[-1] = options.duration
-    else:
-        lbx[-1], ubx[-1] = options.min_duration, options.max_duration
-    lbg, ubg = nlp.lbg.copy(), nlp.ubg.copy()
-    alpha_rows = nlp.alpha_rows
-    lbg[alpha_rows], ubg[alpha_rows] = lo, hi
-    lbg[alpha_rows[0]], ubg[alpha_rows[0]] = -np.inf, np.inf  # q_0 is fixed: a constant row would be degenerate
-
+    x0 = _initial_guess(nlp, ws, options)
+    bounds = _bounds(nlp, ws.q[0], config, alpha, options)
     t0 = time.perf_counter()
     try:
-        sol = nlp.solver(x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, p=wp[-1])
+        sol = nlp.solver(x0=x0, **bounds, p=wp[-1])
     except RuntimeError as exc:  # CasADi raises on evaluation errors (NaN) inside IPOPT
         return _failure("evaluation_error", f"IPOPT aborted: {exc}", wp, alpha, options, config,
                         solve_seconds=time.perf_counter() - t0, build_seconds=build_seconds)
@@ -699,7 +648,87 @@ def refine_path(waypoints_xy, *, config=None, alpha: float | None = None,
     if not stats.get("success", False):
         return _failure(status, f"IPOPT did not converge: {status} after {iterations} iterations", wp, alpha,
                         options, config, iterations=iterations, solve_seconds=solve_seconds, build_seconds=build_seconds)
+    return _checked_solution(nlp, sol, wp, alpha, options, config, status=status, iterations=iterations,
+                             solve_seconds=solve_seconds, build_seconds=build_seconds)
 
+
+def _checked_request(config, alpha, options):
+    """``(config, options)`` with their defaults, or :class:`RefineError` for bad options or alpha."""
+    if config is None:
+        from models.scara.config import ScaraConfig
+
+        config = ScaraConfig()
+    options = options or RefineOptions()
+    if not isinstance(options, RefineOptions):
+        raise RefineError(f"options must be a RefineOptions, got {type(options).__name__}")
+    if alpha is not None and not (isinstance(alpha, (int, float)) and math.isfinite(alpha)):
+        raise RefineError(f"alpha must be None or a finite angle in radians, got {alpha!r}")
+    return config, options
+
+
+def _endpoint_in_margin(nlp: _Nlp, wp: np.ndarray, options: RefineOptions) -> str:
+    """Why the start or the goal violates the clearance constraint itself (``""`` when neither does).
+
+    The start knot is fixed and the goal is an equality: IPOPT would only find out after its iteration limit.
+    """
+    for label, point in (("start", wp[0]), ("goal", wp[-1])):
+        c = np.asarray(nlp.clear_fn(1e3 * point)).ravel()
+        if c.min() < 0:
+            wall = nlp.wall_names[int(np.argmin(c))]
+            return (f"{label} ({point[0]:g}, {point[1]:g}) lies within the clearance margin "
+                    f"{options.clearance_margin:g} m (square corners) of wall {wall!r}")
+    return ""
+
+
+def _initial_guess(nlp: _Nlp, ws: WarmStart, options: RefineOptions) -> np.ndarray:
+    """The decision vector of a warm start: scaled knots, the Hermite midpoints, then ``T``."""
+    N = options.n_intervals
+    tau_max = np.asarray(options.torque_limit, dtype=float)
+    T0 = ws.duration
+    q_mid0 = 0.5 * (ws.q[:-1] + ws.q[1:]) + T0 / N / 8 * (ws.qd[:-1] - ws.qd[1:])
+    return np.concatenate([np.hstack([ws.q, ws.qd / nlp.v_scale, ws.qdd / nlp.a_scale,
+                                      ws.tau / tau_max]).ravel(), q_mid0.ravel(), [T0]])
+
+
+def _bounds(nlp: _Nlp, q_start: np.ndarray, config, alpha: float | None, options: RefineOptions) -> dict:
+    """``lbx, ubx, lbg, ubg`` of one solve: limits, elbow sign, rest at both ends, the start pose, alpha."""
+    N = options.n_intervals
+    lim = 1.0 - options.derate
+    lo, hi = _alpha_range(config) if alpha is None else (float(alpha), float(alpha))
+    lbx = np.full(nlp.n_x, -np.inf)
+    ubx = np.full(nlp.n_x, np.inf)
+    n_knots = _N_PER_KNOT * (N + 1)
+    Zl = lbx[:n_knots].reshape(N + 1, _N_PER_KNOT)
+    Zu = ubx[:n_knots].reshape(N + 1, _N_PER_KNOT)
+    Zl[:, 3:6], Zu[:, 3:6] = -lim, lim
+    Zl[:, 9:12], Zu[:, 9:12] = -lim, lim
+    if config.arm.elbow > 0:
+        Zl[:, 1], Zu[:, 1] = 1e-3, math.pi - 1e-3
+    else:
+        Zl[:, 1], Zu[:, 1] = -math.pi + 1e-3, -1e-3
+    Zl[0, 0:3] = Zu[0, 0:3] = q_start
+    Zl[0, 3:6] = Zu[0, 3:6] = 0.0
+    Zl[N, 3:6] = Zu[N, 3:6] = 0.0
+    if options.duration is not None:
+        lbx[-1] = ubx[-1] = options.duration
+    else:
+        lbx[-1], ubx[-1] = options.min_duration, options.max_duration
+    lbg, ubg = nlp.lbg.copy(), nlp.ubg.copy()
+    alpha_rows = nlp.alpha_rows
+    lbg[alpha_rows], ubg[alpha_rows] = lo, hi
+    lbg[alpha_rows[0]], ubg[alpha_rows[0]] = -np.inf, np.inf  # q_0 is fixed: a constant row would be degenerate
+    return {"lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+
+
+def _checked_solution(nlp: _Nlp, sol, wp: np.ndarray, alpha: float | None, options: RefineOptions, config, *,
+                      status: str, iterations: int, solve_seconds: float, build_seconds: float) -> RefineResult:
+    """The trajectory of a converged solve, judged on the exact clearance, the limits and the goal."""
+    from models.scara.replay import hermite_resample, peg_clearance, peg_positions
+
+    N = options.n_intervals
+    tau_max = np.asarray(options.torque_limit, dtype=float)
+    v_max = np.asarray(options.velocity_limit, dtype=float)
+    lim = 1.0 - options.derate
     x = np.asarray(sol["x"]).ravel()
     T = float(x[-1])
     Z = x[:_N_PER_KNOT * (N + 1)].reshape(N + 1, _N_PER_KNOT)
@@ -707,8 +736,8 @@ def refine_path(waypoints_xy, *, config=None, alpha: float | None = None,
     qd = Z[:, 3:6] * nlp.v_scale
     qdd = Z[:, 6:9] * nlp.a_scale
     t = np.linspace(0.0, T, N + 1)
+    dyn = nlp.dynamics
     tau = np.stack([np.asarray(dyn.inverse_dynamics(q[k], qd[k], qdd[k], [0.0, 0.0])).ravel() for k in range(N + 1)])
-    from models.scara.replay import hermite_resample, peg_clearance, peg_positions
 
     peg_path = peg_positions(config, q)
     _, q_dense, _ = hermite_resample(t, q, qd, 20)
