@@ -318,9 +318,9 @@ class TransitionModel:
     @property
     def is_deterministic(self) -> bool:
         """Whether every enabled row of ``P`` has a single successor."""
+        if self.all_enabled:  # every row holds >= 1 entry (it sums to one): one each iff nnz == rows
+            return self.P.nnz == self.P.shape[0]
         nnz = np.diff(self.P.indptr)
-        if self.all_enabled:
-            return bool(np.all(nnz == 1))
         return bool(np.all(nnz[self.enabled.ravel()] == 1))
 
     @property

@@ -129,7 +129,10 @@ def _require_deterministic(model: TransitionModel) -> None:
 
 def _dijkstra_scipy(model: TransitionModel) -> np.ndarray:
     P = model.P
-    R = reversed_state_graph(P, model.n_actions, weights=np.asarray(model.cost).reshape(-1)[entry_rows(P)])
+    cost = np.asarray(model.cost).reshape(-1)
+    # One entry per row (every action enabled): entry k is row k's, no row index array needed.
+    w = cost if P.nnz == P.shape[0] else cost[entry_rows(P)]
+    R = reversed_state_graph(P, model.n_actions, weights=w)
     return csgraph.dijkstra(R, directed=True, indices=np.flatnonzero(model.terminal), min_only=True)
 
 
