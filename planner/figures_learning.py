@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["plot_fig3", "plot_ratio_vs_n"]
+__all__ = ["plot_fig3", "plot_ratio_vs_n", "save_png"]
 
 
 def plot_fig3(result, path, *, title: str | None = None) -> Path:
@@ -145,14 +145,18 @@ def plot_ratio_vs_n(result, path, *, title: str | None = None, mark: float = 30.
     levels = ", ".join(str(r["levels"]) for r in rows)
     ax.set_title(title or f"SCARA Q-learning ratio against N (alpha levels {levels})", fontsize=9)
     ax.legend(fontsize=7, loc="upper left")
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
-def _save(fig, path) -> Path:
-    """Write ``fig`` as a PNG at ``path`` (folders created, ``tight_layout`` first) and close it."""
+def save_png(fig, path, *, tight: bool = True) -> Path:
+    """Write ``fig`` as a PNG at ``path`` (folders created; ``tight_layout`` first if ``tight``) and close it.
+
+    The one save helper of the figure code (the systems' figures use it too).
+    """
     import matplotlib.pyplot as plt
 
-    fig.tight_layout()
+    if tight:
+        fig.tight_layout()
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

@@ -20,6 +20,7 @@ import numpy as np
 
 from models.scara.config import ScaraConfig
 from models.transition import TransitionModel
+from planner.figures_learning import save_png
 
 __all__ = ["CostDistribution", "cost_distribution", "plot_cost_distribution", "plot_motion", "plot_scara_study", "as_rect"]
 
@@ -46,18 +47,6 @@ class CostDistribution:
     J: np.ndarray
 
 
-
-def _save(fig, path, *, tight: bool = True) -> Path:
-    """Write ``fig`` as a PNG at ``path`` (folders created; ``tight_layout`` first if ``tight``), close it."""
-    import matplotlib.pyplot as plt
-
-    if tight:
-        fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
 
 def cost_distribution(model: TransitionModel, J: np.ndarray, keep: Sequence[str] = ("x", "y", "fx", "fy")) -> CostDistribution:
     """Project a cost-to-go onto kept coordinates by the minimum over the others (Eq. 6).
@@ -198,7 +187,7 @@ def plot_cost_distribution(
                 ax.set_ylabel("y [m]")
     fig.suptitle(title or r"Fig. 6: cost distribution $J^*_{4-1}(x, y, f_x, f_y)$ (blank: not reached)")
     fig.colorbar(im, ax=axes, shrink=0.8, label="expected cost-to-go (steps)")
-    return _save(fig, path, tight=False)
+    return save_png(fig, path, tight=False)
 
 
 def plot_motion(
@@ -296,7 +285,7 @@ def plot_motion(
     ax1.text(1.02, 0.02, "only the peg collides;\nthe links move above the walls", transform=ax1.transAxes,
              fontsize=8, va="bottom")
     fig.suptitle(title or f"motion executed closed loop: {steps} steps")
-    return _save(fig, path)
+    return save_png(fig, path)
 
 
 def plot_scara_study(result, path: str | Path) -> Path:
@@ -333,4 +322,4 @@ def plot_scara_study(result, path: str | Path) -> Path:
                  f"range {ratio.get('min', float('nan')):.3g}-{ratio.get('max', float('nan')):.3g}, "
                  f"{ratio.get('n', 0)} of {len(f)} runs converged", fontsize=9)
     ax.legend(fontsize=8)
-    return _save(fig, path)
+    return save_png(fig, path)
