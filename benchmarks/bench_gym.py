@@ -35,7 +35,7 @@ import numpy as np
 
 from models import save_model
 from models.extract import extract
-from models.gym.config import load_config
+from models.gym.config import load_gym_config
 from models.gym.evaluate import evaluate_model
 from models.gym.rollout import closed_loop
 from models.gym.system import GymSystem
@@ -157,7 +157,7 @@ def main(argv=None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     episodes = 20 if args.quick else 100
     res: dict = {}
-    mc_cfg = load_config("MountainCar-v0")
+    mc_cfg = load_gym_config("MountainCar-v0")
     mc = GymSystem(mc_cfg)
     K = mc_cfg.samples
     print("# bench_gym\n")
@@ -227,7 +227,7 @@ def main(argv=None) -> int:
         print()
 
     if "acrobot" not in args.skip:
-        ac_cfg = load_config("Acrobot-v1")
+        ac_cfg = load_gym_config("Acrobot-v1")
         ac_eps = 10 if args.quick else 50
         grids = ((6, 6, 6, 6),) if args.quick else ((8, 8, 8, 8), (10, 10, 10, 10), (12, 12, 12, 12), (14, 14, 14, 14))
         pts = []

@@ -490,43 +490,11 @@ def extract(
     ModelError
         Bad arguments; a shard folder of another run, or locked by another extraction.
     """
-    if not isinstance(system, System):
-        raise ModelError(f"system must be a models.system.System, got {type(system).__name__}")
-    _check_int("samples", samples, 1)
-    _check_int("seed", seed, 0)
-    _check_int("workers", workers, 1, allow_none=True)
-    _check_int("max_states", max_states, 1, allow_none=True)
-    _check_int("max_waves", max_waves, 0, allow_none=True)
-    _check_int("chunk_size", chunk_size, 1)
-    if resume and shard_dir is None:
-        raise ModelError("resume needs a shard directory")
+    starts, n_u = _checked_run(system, samples, seed, workers, max_states, max_waves, chunk_size, resume, shard_dir)
     t_start = time.perf_counter()
-    grid = system.grid
-    n_u = len(system.actions)
-    if n_u < 1:
-        raise ModelError(f"system {system.name!r} has no actions")
-    starts = sorted(set(int(c) for c in system.start_cells()))
-    if not starts or starts[0] < 0 or starts[-1] >= grid.n_cells:
-        raise ModelError(f"system {system.name!r}: start cells must be flat cells in 0..{grid.n_cells - 1}, "
-                         f"got {starts[:5]}")
-
     with contextlib.ExitStack() as stack:
-        opened = _Opened({}, 0, ())
-        shard_path = None
-        if shard_dir is not None:
-            shard_path = Path(shard_dir)
-            created = not shard_path.exists()
-            shard_path.mkdir(parents=True, exist_ok=True)
-            stack.enter_context(file_lock(shard_path / LOCK_NAME, f"shard folder {str(shard_path)!r}"))
-            try:
-                opened = _open_shards(shard_path, _manifest(system, samples, seed, starts, max_states, max_waves),
-                                      resume, created, grid.n_cells, n_u, samples)
-            except BaseException:
-                stack.close()
-                if created:  # leave no empty folder of ours behind a refusal
-                    with contextlib.suppress(OSError):
-                        shard_path.rmdir()
-                raise
+        opened, shard_path = _shards_of_run(stack, system, shard_dir, resume, samples, seed, starts, max_states,
+                                            max_waves, n_u)
         resumed = len(opened.done)
 
         own_executor = executor is None
@@ -542,21 +510,7 @@ def extract(
 
         run = _Run(system, samples, seed, executor, n_workers, chunk_size, opened.done, shard_path, opened.next_index,
                    on_shard, bar)
-        try:
-            if max_waves is None and max_states is None:
-                run.explore_async(starts)
-            else:
-                run.explore_waves(starts, max_waves, max_states)
-        except BaseException:
-            if own_executor:
-                executor.shutdown(wait=True, cancel_futures=True)
-                own_executor = False
-            raise
-        finally:
-            if own_executor:
-                executor.shutdown(wait=True)
-            if bar is not None:
-                bar.close()
+        _explore(run, starts, max_waves, max_states, executor if own_executor else None, bar)
 
     waves = _bfs_depth(starts, run.results, run.expanded, samples, n_u)
     ident = system.identity()
@@ -566,6 +520,71 @@ def extract(
     if opened.damaged:
         run_meta["damaged_shards"] = list(opened.damaged)
     return _build_model(system, samples, seed, run.discovered, run.expanded, run.results, waves, run_meta)
+
+
+def _checked_run(system, samples, seed, workers, max_states, max_waves, chunk_size, resume, shard_dir):
+    """Validate :func:`extract`'s arguments; returns the sorted start cells and the number of actions."""
+    if not isinstance(system, System):
+        raise ModelError(f"system must be a models.system.System, got {type(system).__name__}")
+    _check_int("samples", samples, 1)
+    _check_int("seed", seed, 0)
+    _check_int("workers", workers, 1, allow_none=True)
+    _check_int("max_states", max_states, 1, allow_none=True)
+    _check_int("max_waves", max_waves, 0, allow_none=True)
+    _check_int("chunk_size", chunk_size, 1)
+    if resume and shard_dir is None:
+        raise ModelError("resume needs a shard directory")
+    grid = system.grid
+    n_u = len(system.actions)
+    if n_u < 1:
+        raise ModelError(f"system {system.name!r} has no actions")
+    starts = sorted(set(int(c) for c in system.start_cells()))
+    if not starts or starts[0] < 0 or starts[-1] >= grid.n_cells:
+        raise ModelError(f"system {system.name!r}: start cells must be flat cells in 0..{grid.n_cells - 1}, "
+                         f"got {starts[:5]}")
+    return starts, n_u
+
+
+def _shards_of_run(stack, system, shard_dir, resume, samples, seed, starts, max_states, max_waves, n_u):
+    """Lock and open the shard folder (if any) for this run: ``(opened shards, shard folder or None)``.
+
+    A folder created here and refused (another run's, locked) is removed again if it is still empty.
+    """
+    if shard_dir is None:
+        return _Opened({}, 0, ()), None
+    shard_path = Path(shard_dir)
+    created = not shard_path.exists()
+    shard_path.mkdir(parents=True, exist_ok=True)
+    try:
+        stack.enter_context(file_lock(shard_path / LOCK_NAME, f"shard folder {str(shard_path)!r}"))
+        opened = _open_shards(shard_path, _manifest(system, samples, seed, starts, max_states, max_waves),
+                              resume, created, system.grid.n_cells, n_u, samples)
+    except BaseException:
+        stack.close()
+        if created:  # leave no empty folder of ours behind a refusal
+            with contextlib.suppress(OSError):
+                shard_path.rmdir()
+        raise
+    return opened, shard_path
+
+
+def _explore(run, starts, max_waves, max_states, own_executor, bar) -> None:
+    """Run the exploration; shuts down ``own_executor`` (the pool created here, else None) and closes the bar."""
+    try:
+        if max_waves is None and max_states is None:
+            run.explore_async(starts)
+        else:
+            run.explore_waves(starts, max_waves, max_states)
+    except BaseException:
+        if own_executor is not None:
+            own_executor.shutdown(wait=True, cancel_futures=True)
+            own_executor = None
+        raise
+    finally:
+        if own_executor is not None:
+            own_executor.shutdown(wait=True)
+        if bar is not None:
+            bar.close()
 
 
 class _Run:

@@ -14,7 +14,7 @@ import pytest
 from models import load_model, save_model
 from models.errors import ModelError
 from models.extract import extract
-from models.gym.config import GymConfigError, config_from_dict, config_to_dict, load_config
+from models.gym.config import GymConfigError, gym_config_from_dict, gym_config_to_dict, load_gym_config
 from models.gym.evaluate import evaluate_model
 from models.gym.system import GymSystem
 from models.maze import paper_maze
@@ -79,9 +79,9 @@ def _tiny_model(system, samples=2, seed=0):
 # ---------------------------------------------------------------------------- configs
 def test_shipped_configs_load_and_round_trip():
     for env_id in ("MountainCar-v0", "Acrobot-v1"):
-        cfg = load_config(env_id)
+        cfg = load_gym_config(env_id)
         assert cfg.env_id == env_id
-        assert config_from_dict(json.loads(json.dumps(config_to_dict(cfg)))) == cfg
+        assert gym_config_from_dict(json.loads(json.dumps(gym_config_to_dict(cfg)))) == cfg
 
 
 def test_importing_models_and_models_gym_does_not_import_gymnasium():
@@ -103,10 +103,10 @@ def test_importing_models_and_models_gym_does_not_import_gymnasium():
     (lambda d: d.pop("controls"), "[[controls]]"),
 ])
 def test_config_errors(edit, needle):
-    d = config_to_dict(load_config("MountainCar-v0"))
+    d = gym_config_to_dict(load_gym_config("MountainCar-v0"))
     edit(d)
     with pytest.raises(GymConfigError) as info:
-        config_from_dict(d)
+        gym_config_from_dict(d)
     assert needle in str(info.value)
 
 
@@ -114,19 +114,19 @@ def test_config_file_errors(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("env_id = [", encoding="utf-8")
     with pytest.raises(GymConfigError, match="invalid TOML"):
-        load_config(bad)
+        load_gym_config(bad)
     with pytest.raises(GymConfigError, match="cannot read"):
-        load_config(tmp_path / "missing.toml")
+        load_gym_config(tmp_path / "missing.toml")
     with pytest.raises(GymConfigError, match="no shipped config for 'CartPole-v1'"):
-        load_config("CartPole-v1")
+        load_gym_config("CartPole-v1")
     good = tmp_path / "mc.toml"
     good.write_text(TINY_MC, encoding="utf-8")
     with pytest.raises(GymConfigError, match="describes 'MountainCar-v0', not 'Acrobot-v1'"):
-        load_config(good, env_id="Acrobot-v1")
+        load_gym_config(good, env_id="Acrobot-v1")
 
 
 def test_system_errors_unknown_env_unsettable_state_bad_action():
-    d = config_to_dict(load_config("MountainCar-v0"))
+    d = gym_config_to_dict(load_gym_config("MountainCar-v0"))
     with pytest.raises(ModelError, match="unknown Gymnasium environment 'MountainCar-v9'"):
         GymSystem.from_dict({**d, "env_id": "MountainCar-v9"})
     frozen = {**d, "env_id": "FrozenLake-v1", "coordinates": [{"name": "s", "range": [0, 16], "bins": 16}],
@@ -208,7 +208,7 @@ def test_extract_records_env_config_and_frames_and_is_seed_deterministic(tiny_sy
     assert (m1.P != m2.P).nnz == 0 and np.array_equal(m1.cost, m2.cost)
     assert {k: v for k, v in m1.meta.items() if k != "run"} == {k: v for k, v in m2.meta.items() if k != "run"}
     assert m1.meta["env_id"] == "MountainCar-v0" and m1.meta["system"] == "gym"
-    assert m1.meta["config"] == config_to_dict(tiny_system.config)
+    assert m1.meta["config"] == gym_config_to_dict(tiny_system.config)
     n_expanded = int(np.count_nonzero(~m1.terminal))
     assert m1.meta["frames"] >= n_expanded * 2 * 2             # every sample runs at least one frame
     assert m1.meta["frames"] <= n_expanded * 2 * 2 * 20
@@ -312,7 +312,7 @@ def test_gym_env_counts_frames_and_reaches_terminal_cells(tiny_system):
 
 
 def test_coarser_grid_config_for_the_learner():
-    cfg = load_config("MountainCar-v0")
+    cfg = load_gym_config("MountainCar-v0")
     coarse = replace(cfg, coordinates=tuple(replace(c, bins=c.bins // 2) for c in cfg.coordinates))
     system = GymSystem(coarse)
     n = [c.bins // 2 for c in cfg.coordinates]

@@ -20,19 +20,10 @@ LIBRARY = ("models", "planner", "reduction")
 MAX_LINES = 100
 
 # (module path, qualified name) -> why it is still long. Shrink me.
-LONG_ALLOWED = {
-    ("models/extract.py", "extract"): "the generic extractor (H1's file)",
-}
+LONG_ALLOWED: dict[tuple[str, str], str] = {}
 
 # public name -> the module paths that define it. Shrink me.
-DUPLICATES_ALLOWED = {
-    # planner.solvers: the engine's residual and the API's (different signatures; H3's files)
-    "bellman_residual": {"planner/solvers/_core.py", "planner/solvers/api.py"},
-    # the same role in two system packages (H5's and H6's files); rename one or both (e.g. scara_/gym_ prefixes)
-    "config_from_dict": {"models/gym/config.py", "models/scara/config.py"},
-    "config_to_dict": {"models/gym/config.py", "models/scara/config.py"},
-    "load_config": {"models/gym/config.py", "models/scara/config.py"},
-}
+DUPLICATES_ALLOWED: dict[str, set[str]] = {}
 
 # Not an allow-list but a protocol: every CLI command module defines ``register(subparsers)`` and ``run(args)``
 # (planner/cli.py calls ``module.register``), so these names repeat there by design.

@@ -6,10 +6,10 @@ gymnasium; building a system does. Shipped configs: ``MountainCar-v0``, ``Acrobo
 environment (``stmplan evaluate``); :mod:`models.gym.figures` draws it (``stmplan evaluate --render``).
 """
 
-from models.gym.config import GymConfig, GymConfigError, load_config, shipped_configs
+from models.gym.config import GymConfig, GymConfigError, load_gym_config, shipped_configs
 from models.system import register_system
 
-__all__ = ["GymConfig", "GymConfigError", "GymSystem", "load_config", "shipped_configs"]
+__all__ = ["GymConfig", "GymConfigError", "GymSystem", "load_gym_config", "shipped_configs"]
 
 register_system("gym", "models.gym.system:GymSystem")
 

@@ -35,12 +35,12 @@ the extraction defaults:
     samples = 20      # K, the default of --samples
     resets = 100      # start cells: the cells of env.reset(seed=s), s = 0 .. resets-1
 
-Files are read with :mod:`tomllib`; :func:`config_to_dict` / :func:`config_from_dict` are an
+Files are read with :mod:`tomllib`; :func:`gym_config_to_dict` / :func:`gym_config_from_dict` are an
 exact round trip through JSON (the model's header stores the dict).
 
 Example
 -------
->>> cfg = load_config("MountainCar-v0")
+>>> cfg = load_gym_config("MountainCar-v0")
 >>> [c.name for c in cfg.coordinates], [c.name for c in cfg.controls]
 (['position', 'velocity'], ['push_left', 'push_right'])
 """
@@ -57,8 +57,8 @@ from typing import Any
 
 from models.errors import ModelError
 
-__all__ = ["GymConfigError", "CoordinateSpec", "ControlSpec", "GymConfig", "STATE_NAMES", "load_config",
-           "config_to_dict", "config_from_dict", "shipped_configs"]
+__all__ = ["GymConfigError", "CoordinateSpec", "ControlSpec", "GymConfig", "STATE_NAMES", "load_gym_config",
+           "gym_config_to_dict", "gym_config_from_dict", "shipped_configs"]
 
 #: Names of ``env.unwrapped.state`` of the classic-control environments, in the env's order.
 STATE_NAMES: dict[str, tuple[str, ...]] = {
@@ -166,8 +166,8 @@ def _only(where: str, table: Mapping, allowed: tuple[str, ...]) -> None:
         raise _err(where, f"unknown key(s) {extra}; allowed: {list(allowed)}")
 
 
-def config_from_dict(data: Mapping[str, Any], where: str = "gym config") -> GymConfig:
-    """A :class:`GymConfig` from its dict (a parsed TOML file or :func:`config_to_dict`'s output).
+def gym_config_from_dict(data: Mapping[str, Any], where: str = "gym config") -> GymConfig:
+    """A :class:`GymConfig` from its dict (a parsed TOML file or :func:`gym_config_to_dict`'s output).
 
     Raises
     ------
@@ -247,8 +247,8 @@ def config_from_dict(data: Mapping[str, Any], where: str = "gym config") -> GymC
                      resets=_int(where, "extract.resets", extract.get("resets", 100), 1))
 
 
-def config_to_dict(config: GymConfig) -> dict:
-    """The JSON/TOML-ready dict of a config (inverse of :func:`config_from_dict`)."""
+def gym_config_to_dict(config: GymConfig) -> dict:
+    """The JSON/TOML-ready dict of a config (inverse of :func:`gym_config_from_dict`)."""
     return {
         "env_id": config.env_id,
         "coordinates": [{"name": c.name, "range": [c.low, c.high], "bins": c.bins, "unit": c.unit}
@@ -266,7 +266,7 @@ def shipped_configs() -> dict[str, str]:
     return {p.name[:-5]: p.name for p in root.iterdir() if p.name.endswith(".toml")}
 
 
-def load_config(source: str | Path, env_id: str | None = None) -> GymConfig:
+def load_gym_config(source: str | Path, env_id: str | None = None) -> GymConfig:
     """Read a config: a TOML file path, or the env id of a shipped config.
 
     Parameters
@@ -299,7 +299,7 @@ def load_config(source: str | Path, env_id: str | None = None) -> GymConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise GymConfigError(f"{where}: invalid TOML: {exc}") from None
-    cfg = config_from_dict(data, where)
+    cfg = gym_config_from_dict(data, where)
     if env_id is not None and cfg.env_id != env_id:
         raise GymConfigError(f"{where} describes {cfg.env_id!r}, not {env_id!r}")
     return cfg

@@ -37,9 +37,9 @@ from models.grid import Coordinate, StateGrid
 from models.gym.config import (
     GymConfig,
     GymConfigError,
-    config_from_dict,
-    config_to_dict,
-    load_config,
+    gym_config_from_dict,
+    gym_config_to_dict,
+    load_gym_config,
     shipped_configs,
 )
 from models.system import Discretised, StepResult, System, snap_clipped
@@ -125,13 +125,13 @@ class GymSystem(System):
         if config_path is None:
             if env_id not in shipped_configs():
                 check_env_id(env_id)
-            return cls(load_config(env_id))
-        return cls(load_config(config_path, env_id=env_id))
+            return cls(load_gym_config(env_id))
+        return cls(load_gym_config(config_path, env_id=env_id))
 
     @classmethod
     def from_dict(cls, data) -> GymSystem:
         """The system of a config dict (as stored in a model's ``meta["config"]``)."""
-        return cls(config_from_dict(data, "the model's gym config"))
+        return cls(gym_config_from_dict(data, "the model's gym config"))
 
     @classmethod
     def from_config(cls, config_path=None) -> GymSystem:
@@ -139,7 +139,7 @@ class GymSystem(System):
         if config_path is None:
             raise GymConfigError("the gym system needs an env id or a config file: stmplan extract gym ENV_ID "
                                  "[--config FILE]")
-        return cls(load_config(config_path))
+        return cls(load_gym_config(config_path))
 
     @classmethod
     def add_arguments(cls, parser) -> None:
@@ -198,13 +198,13 @@ class GymSystem(System):
     def identity(self) -> dict:
         import gymnasium
 
-        return {"env_id": self.config.env_id, "config": config_to_dict(self.config),
+        return {"env_id": self.config.env_id, "config": gym_config_to_dict(self.config),
                 "gymnasium": gymnasium.__version__}
 
     def model_meta(self) -> dict:
         meta = super().model_meta()
         meta["env_id"] = self.config.env_id
-        meta["config"] = config_to_dict(self.config)
+        meta["config"] = gym_config_to_dict(self.config)
         return meta
 
     def start_cells(self) -> Sequence[int]:

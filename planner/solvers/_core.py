@@ -190,7 +190,7 @@ def greedy_policy_from_q(P: sp.csr_matrix, cost: np.ndarray, terminal: np.ndarra
     return policy
 
 
-def bellman_residual(P: sp.csr_matrix, cost: np.ndarray, terminal: np.ndarray, J: np.ndarray) -> float:
+def residual_of_arrays(P: sp.csr_matrix, cost: np.ndarray, terminal: np.ndarray, J: np.ndarray) -> float:
     """``max |(TJ)(i) - J(i)|`` over states with finite ``J`` (0 if none); ``inf`` if ``TJ`` is infinite there."""
     TJ = _column_min(q_from_J(P, cost, terminal, J))
     fin = np.isfinite(J)

@@ -7,7 +7,7 @@ import numpy as np
 from models.errors import ModelError
 from models.transition import TransitionModel
 from planner.solvers._core import TIE_RTOL, greedy_policy_from_q, masked_cost, positive_P, q_from_J
-from planner.solvers._core import bellman_residual as _bellman_residual
+from planner.solvers._core import residual_of_arrays as _bellman_residual
 from planner.solvers.graph import GraphOptions, graph_shortest_paths
 from planner.solvers.mpi import ModifiedPolicyIterationOptions, modified_policy_iteration
 from planner.solvers.pi import PolicyIterationOptions, policy_iteration
