@@ -74,8 +74,10 @@ def block_index(model: TransitionModel, keep: Sequence[str]) -> tuple[np.ndarray
     shape = tuple(model.grid.shape[a] for a in axes)
     if not axes:
         return np.zeros(model.n_states, dtype=np.int64), ()
-    idx = model.state_index[:, axes]
-    return np.ravel_multi_index(tuple(idx.T), shape).astype(np.int64), shape
+    from reduction.partition import block_ids  # the one state -> block map
+
+    block, cells = block_ids(model.state_index, model.grid.shape, axes)
+    return cells[block].astype(np.int64), shape
 
 
 class ModelEnv:
