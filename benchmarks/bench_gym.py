@@ -5,7 +5,7 @@
    the default K = 20 at seeds 1..7: environment frames spent in extraction against the mean return
    of the optimal policy over 100 real episodes (reset seeds 0..99).
 2. **Q-learning** (``planner.learning.qlearning.q_learning_env`` through
-   ``planner.learning.gym_env.GymEnv``, the same macro step) on the same grid and on a coarser one
+   ``models.gym.learning_env.GymEnv``, the same macro step) on the same grid and on a coarser one
    (23 x 23), given 10x the frames the default plan used. Tuned fairly: a sweep of the learning rate
    and exploration (Q0 = 0, optimistic for costs; no discount) at a quarter of the budget, the best
    setting per grid then run to the whole budget (learning rate 0.1, 0.5, 0.9 x epsilon 0, 0.05). Its greedy policy is evaluated like the plan's
@@ -37,9 +37,9 @@ from models import save_model
 from models.extract import extract
 from models.gym.config import load_gym_config
 from models.gym.evaluate import evaluate_model
+from models.gym.learning_env import GymEnv
 from models.gym.rollout import closed_loop
 from models.gym.system import GymSystem
-from planner.learning.gym_env import GymEnv
 from planner.learning.qlearning import QLearningOptions, q_learning_env
 
 THRESHOLD = {"MountainCar-v0": -110.0, "Acrobot-v1": -100.0}
