@@ -81,9 +81,9 @@ def render_episode(system, policy_cell: np.ndarray, *, seed: int = 0, max_kept: 
     # pygame (classic-control rendering) draws on an off-screen surface; without this SDL looks for a display
     # and prints an XDG_RUNTIME_DIR complaint on a headless machine
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    policy_cell = np.asarray(policy_cell)
-    if policy_cell.shape != (system.grid.n_cells,):
-        raise ModelError(f"policy_cell must have shape ({system.grid.n_cells},), got {policy_cell.shape}")
+    from models.gym.rollout import checked_policy, run_episode
+
+    policy_cell = checked_policy(system, policy_cell)
     if int(max_kept) < 2:
         raise ModelError(f"max_kept must be >= 2, got {max_kept}")
     env_id = system.config.env_id
@@ -93,36 +93,22 @@ def render_episode(system, policy_cell: np.ndarray, *, seed: int = 0, max_kept: 
         raise ModelError(f"cannot build Gymnasium environment {env_id!r} for rendering: {exc}") from None
     limit = getattr(env.spec, "max_episode_steps", None) or 1000
     stride = max(1, math.ceil(limit / int(max_kept)))
-    actions = system._env_actions
-    cap = system.config.max_frames
+    frames: list[np.ndarray] = []
+    states: list[np.ndarray] = []
+
+    def keep(core, steps, done):
+        states.append(np.array(core.state, dtype=float))
+        if steps % stride == 0 or done:
+            frames.append(env.render())
+
     try:
-        env.reset(seed=int(seed))
-        core = env.unwrapped
-        try:
-            frames = [env.render()]
-        except gymnasium.error.DependencyNotInstalled as exc:
-            raise ModelError(f"{env_id} cannot render: {exc}") from None
-        states = [np.array(core.state, dtype=float)]
-        ret, steps, unplanned, terminated, done = 0.0, 0, 0, False, False
-        while not done:
-            c = system.cell_of(np.asarray(core.state, dtype=float))
-            u = int(policy_cell[c])
-            if u < 0:
-                u, unplanned = 0, unplanned + 1
-            for _ in range(cap):
-                _, r, terminated, truncated, _ = env.step(actions[u])
-                ret += float(r)
-                steps += 1
-                states.append(np.array(core.state, dtype=float))
-                done = bool(terminated or truncated)
-                if steps % stride == 0 or done:
-                    frames.append(env.render())
-                if done or system.cell_of(np.asarray(core.state, dtype=float)) != c:
-                    break
+        ep = run_episode(env, system, policy_cell, int(seed), on_frame=keep)
+    except gymnasium.error.DependencyNotInstalled as exc:
+        raise ModelError(f"{env_id} cannot render: {exc}") from None
     finally:
         env.close()
-    return RenderedEpisode(np.stack(frames).astype(np.uint8), np.stack(states), stride, int(seed), ret, steps, bool(terminated),
-                           unplanned)
+    return RenderedEpisode(np.stack(frames).astype(np.uint8), np.stack(states), stride, ep.seed, ep.ret, ep.steps,
+                           ep.terminated, ep.unplanned)
 
 
 def _format(path: Path) -> str:

@@ -15,7 +15,7 @@ import numpy as np
 from models.errors import ModelError
 from models.gym.system import GymSystem, make_env
 
-__all__ = ["Episode", "closed_loop"]
+__all__ = ["Episode", "closed_loop", "run_episode", "checked_policy"]
 
 
 @dataclass(frozen=True)
@@ -44,6 +44,44 @@ class Episode:
     unplanned: int
 
 
+def checked_policy(system: GymSystem, policy_cell) -> np.ndarray:
+    """``policy_cell`` as an array, checked to hold one control index per flat grid cell."""
+    policy_cell = np.asarray(policy_cell)
+    if policy_cell.shape != (system.grid.n_cells,):
+        raise ModelError(f"policy_cell must have shape ({system.grid.n_cells},), got {policy_cell.shape}")
+    return policy_cell
+
+
+def run_episode(env, system: GymSystem, policy_cell: np.ndarray, seed: int, on_frame=None) -> Episode:
+    """One episode of the controller on ``env`` (reset with ``seed``).
+
+    ``on_frame(core, steps, done)``, if given, is called after the reset (``steps = 0``) and after every
+    environment frame, with the unwrapped env, the frames so far and whether the episode ended.
+    """
+    actions = system.env_actions
+    cap = system.config.max_frames
+    env.reset(seed=int(seed))
+    core = env.unwrapped
+    ret, steps, unplanned, terminated, done = 0.0, 0, 0, False, False
+    if on_frame is not None:
+        on_frame(core, steps, done)
+    while not done:
+        c = system.cell_of(np.asarray(core.state, dtype=float))
+        u = int(policy_cell[c])
+        if u < 0:
+            u, unplanned = 0, unplanned + 1
+        for _ in range(cap):
+            _, r, terminated, truncated, _ = env.step(actions[u])
+            ret += float(r)
+            steps += 1
+            done = bool(terminated or truncated)
+            if on_frame is not None:
+                on_frame(core, steps, done)
+            if done or system.cell_of(np.asarray(core.state, dtype=float)) != c:
+                break
+    return Episode(int(seed), ret, steps, bool(terminated), unplanned)
+
+
 def closed_loop(system: GymSystem, policy_cell: np.ndarray, *, episodes: int, seed: int = 0) -> list[Episode]:
     """Run a cell policy on the real environment.
 
@@ -61,34 +99,11 @@ def closed_loop(system: GymSystem, policy_cell: np.ndarray, *, episodes: int, se
     -------
     list of Episode
     """
-    policy_cell = np.asarray(policy_cell)
-    if policy_cell.shape != (system.grid.n_cells,):
-        raise ModelError(f"policy_cell must have shape ({system.grid.n_cells},), got {policy_cell.shape}")
+    policy_cell = checked_policy(system, policy_cell)
     if int(episodes) < 1:
         raise ModelError(f"episodes must be >= 1, got {episodes}")
     env = make_env(system.config.env_id)
-    actions = system.env_actions
-    cap = system.config.max_frames
-    out = []
     try:
-        for e in range(int(episodes)):
-            env.reset(seed=int(seed) + e)
-            core = env.unwrapped
-            ret, steps, unplanned, terminated = 0.0, 0, 0, False
-            done = False
-            while not done:
-                c = system.cell_of(np.asarray(core.state, dtype=float))
-                u = int(policy_cell[c])
-                if u < 0:
-                    u, unplanned = 0, unplanned + 1
-                for _ in range(cap):
-                    _, r, terminated, truncated, _ = env.step(actions[u])
-                    ret += float(r)
-                    steps += 1
-                    done = bool(terminated or truncated)
-                    if done or system.cell_of(np.asarray(core.state, dtype=float)) != c:
-                        break
-            out.append(Episode(int(seed) + e, ret, steps, bool(terminated), unplanned))
+        return [run_episode(env, system, policy_cell, int(seed) + e) for e in range(int(episodes))]
     finally:
         env.close()
-    return out
