@@ -267,6 +267,28 @@ def modified_policy_iteration(model: TransitionModel,
                        lower=lower, upper=upper)
 
 
+def _tenfold(a: float, b: float, n: int = 12):
+    """``(a, b)``, then both ten times larger, ``n`` pairs in all."""
+    for _ in range(n):
+        yield a, b
+        a, b = 10.0 * a, 10.0 * b
+
+
+def _first_bounds(K, rows: _Rows, mu: np.ndarray, candidates, lower, upper):
+    """The first candidate ``(L, U)`` pairs that pass ``T L >= L`` / ``T_mu U <= U``; bounds already found stay."""
+    for L, U in candidates:
+        L = L if lower is None else lower
+        U = U if upper is None else upper
+        low, up = K.bound_checks(rows.wptr, rows.widx, rows.wdat, rows.wcost, rows.m, L, U, mu)
+        if lower is None and low >= 0.0:
+            lower = L
+        if upper is None and up <= 0.0:
+            upper = U
+        if lower is not None and upper is not None:
+            break
+    return lower, upper
+
+
 def _certified_bounds(K, rows: _Rows, J: np.ndarray, mu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     r"""``lower = (1 - a) J`` with ``T lower >= lower`` and ``upper = (1 + b) J`` with ``T_mu upper <= upper``.
 
@@ -286,36 +308,16 @@ def _certified_bounds(K, rows: _Rows, J: np.ndarray, mu: np.ndarray) -> tuple[np
     c_min = float(c_pos.min()) if c_pos.size else 0.0
     base = max(res, res_mu, 16.0 * _EPS * (1.0 + float(np.max(J, initial=0.0))))
     a = b = 2.0 * base / c_min if c_min > 0 else 1e-12
-    lower = upper = None
-    for _ in range(12):
-        L = (1.0 - min(a, 1.0)) * J if lower is None else lower
-        U = (1.0 + b) * J if upper is None else upper
-        low, up = K.bound_checks(rows.wptr, rows.widx, rows.wdat, rows.wcost, rows.m, L, U, mu)
-        if lower is None and low >= 0.0:
-            lower = L
-        if upper is None and up <= 0.0:
-            upper = U
-        if lower is not None and upper is not None:
-            break
-        a, b = 10.0 * a, 10.0 * b
+    scaled = (((1.0 - min(a_k, 1.0)) * J, (1.0 + b_k) * J) for a_k, b_k in _tenfold(a, b))
+    lower, upper = _first_bounds(K, rows, mu, scaled, None, None)
     if lower is None or upper is None:
         # Zero-cost actions: shift by the policy's expected (scaled) number of steps h = 1 + P_mu h instead,
         # T_mu (J + eta h) = T_mu J + eta (h - 1), which absorbs a residual up to eta.
         pptr, pidx, pdat, _ = rows.policy(mu)
         h = np.ones_like(J)
         rows.evaluate((pptr, pidx, pdat, np.ones_like(J)), h, 1_000_000, 1e-6 * (1.0 + float(np.max(h))), 1.0)
-        eta = 2.0 * base
-        for _ in range(12):
-            L = np.maximum(J - eta * h, 0.0) if lower is None else lower
-            U = J + eta * h if upper is None else upper
-            low, up = K.bound_checks(rows.wptr, rows.widx, rows.wdat, rows.wcost, rows.m, L, U, mu)
-            if lower is None and low >= 0.0:
-                lower = L
-            if upper is None and up <= 0.0:
-                upper = U
-            if lower is not None and upper is not None:
-                break
-            eta *= 10.0
+        shifted = ((np.maximum(J - eta * h, 0.0), J + eta * h) for eta, _ in _tenfold(2.0 * base, 0.0))
+        lower, upper = _first_bounds(K, rows, mu, shifted, lower, upper)
     if lower is None:
         lower = np.zeros_like(J)
     if upper is None:
