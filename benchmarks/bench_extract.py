@@ -36,11 +36,13 @@ def _load() -> str:
 
 
 def per_sample(n_jobs: int, repeats: int) -> dict:
+    from models.extract import _run_chunk, _simulator
     from models.scara.config import ScaraConfig
-    from models.scara.extract import _run_chunk, _simulator, _unravel, start_state
     from models.scara.grid import scara_grid
+    from models.scara.system import ScaraSystem, _unravel, start_state
 
     cfg = ScaraConfig()
+    system = ScaraSystem(cfg)
     grid = scara_grid(cfg)
     rng = np.random.default_rng(0)
     cells = []
@@ -50,16 +52,16 @@ def per_sample(n_jobs: int, repeats: int) -> dict:
                 cells.append(grid.ravel((ix, iy, 3, 0, 0, 0, 1, fy, 0)))
     jobs = [(int(c), int(u), 0) for c in cells for u in range(10)]
     jobs = [jobs[i] for i in rng.permutation(len(jobs))[:n_jobs]]
-    sim = _simulator(cfg)
-    _run_chunk(cfg, 1, 0, jobs[:10])  # warm up
+    sim = _simulator(system)
+    _run_chunk(system, 1, 0, jobs[:10])  # warm up
     best_pipe = np.inf
     cpu_pipe = np.inf
     for _ in range(repeats):
         t, c = time.perf_counter(), time.process_time()
-        results = _run_chunk(cfg, 1, 0, jobs)
+        results = _run_chunk(system, 1, 0, jobs)
         best_pipe = min(best_pipe, time.perf_counter() - t)
         cpu_pipe = min(cpu_pipe, time.process_time() - c)
-    settle = {tuple(r["job"]): r["t"] for r in results}
+    settle = {tuple(r["job"]): r["record"]["t"] for r in results}
     # raw Drake: the same start, reference and simulated time, one AdvanceTo, no checks, no measurement
     from models.scara.config import control_deltas
 

@@ -14,11 +14,10 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 
-from models import extract as _generic
 from models.errors import ModelError
 from models.extract import SHARD_FORMAT, ExtractionInterrupted, extract
 from models.scara.config import ScaraConfig, config_from_dict
-from models.scara.system import ScaraSystem, StartState, _disc_free, _unravel, start_state  # noqa: F401 - re-exported
+from models.scara.system import ScaraSystem, StartState, _disc_free, start_state  # noqa: F401 - re-exported
 from models.transition import TransitionModel
 
 __all__ = ["extract_model", "StartState", "start_state", "ExtractionInterrupted", "SHARD_FORMAT", "config_from_meta"]
@@ -72,19 +71,3 @@ def extract_model(
 def config_from_meta(meta) -> ScaraConfig:
     """The configuration stored in a model's ``meta`` by :func:`extract_model`."""
     return config_from_dict(meta["config"])
-
-
-# ------------------------------------------------------------------ for benchmarks that time the worker side
-def _simulator(config: ScaraConfig):
-    """This worker's Drake simulator of ``config`` (built once per process or thread)."""
-    return _generic._simulator(ScaraSystem(config))
-
-
-def _run_chunk(config: ScaraConfig, samples: int, seed: int, jobs: list) -> list[dict]:
-    """Simulate ``(cell, u, k)`` jobs here; results flattened as before the system interface
-    (``job, next, penalty, settled, t, clipped`` or ``job, next=-1, error, attempts``)."""
-    out = []
-    for r in _generic._run_chunk(ScaraSystem(config), samples, seed, jobs):
-        rec = r.pop("record", {})
-        out.append({**r, **rec})
-    return out
