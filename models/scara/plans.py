@@ -64,6 +64,8 @@ def scara_config(model):
     """
     from models.scara.extract import config_from_meta
 
-    if "config" not in model.meta:
-        raise ValueError("refinement needs a SCARA model file (its meta holds the plant configuration)")
+    system = model.meta.get("system")  # SCARA files carry no "system" key (their header predates it)
+    if "config" not in model.meta or system not in (None, "scara"):
+        kind = f" (this is a {system!r} model)" if system else ""
+        raise ValueError(f"this needs a SCARA model file (its meta holds the plant configuration){kind}")
     return config_from_meta(model.meta)

@@ -43,6 +43,8 @@ def run(args) -> int:
         except ValueError:
             raise ValueError(f"--scara-n-levels must be integers separated by commas, got {args.scara_n_levels!r}") \
                 from None
+        if any(n < 1 for n in levels):
+            raise ValueError(f"--scara-n-levels must be positive alpha level counts, got {args.scara_n_levels!r}")
     opts = ReproduceOptions(out=Path(args.out), quick=args.quick, cache_dir=Path(args.cache) if args.cache else None,
                             seed=args.seed, workers=args.workers, maze_runs=args.maze_runs,
                             scara_runs=args.scara_runs, stat_samples=args.stat_samples, scara_n_levels=levels,
