@@ -91,6 +91,24 @@ class Coordinate:
         """Number of bins."""
         return len(self.values)
 
+    @property
+    def midpoints(self) -> np.ndarray:
+        """Midpoints between neighbouring bin centres, shape ``(size - 1,)``: the inner bin edges."""
+        arr = np.asarray(self.values, dtype=float)
+        return 0.5 * (arr[1:] + arr[:-1])
+
+    @property
+    def edges(self) -> tuple[float, float]:
+        """Outer edges ``(lo, hi)`` of the bins: a value in ``[lo, hi)`` snaps without clipping.
+
+        Half a bin beyond the outer centres (one unit either side of a single-valued coordinate).
+        """
+        arr = np.asarray(self.values, dtype=float)
+        if arr.size == 1:
+            return float(arr[0] - 0.5), float(arr[0] + 0.5)
+        mids = self.midpoints
+        return float(arr[0] - (mids[0] - arr[0])), float(arr[-1] + (arr[-1] - mids[-1]))
+
     def snap(self, value: float | np.ndarray, *, clip: bool = False) -> np.ndarray:
         """Index of the nearest bin centre; a value halfway between goes up.
 
@@ -112,15 +130,11 @@ class Coordinate:
             A value lies outside the coordinate's range and ``clip`` is False.
         """
         v = np.asarray(value, dtype=float)
-        arr = np.asarray(self.values)
-        if arr.size == 1:
-            lo_edge, hi_edge = arr[0] - 0.5, arr[0] + 0.5
+        lo_edge, hi_edge = self.edges
+        if self.size == 1:
             idx = np.zeros(v.shape, dtype=np.int64)
         else:
-            mids = 0.5 * (arr[1:] + arr[:-1])
-            lo_edge = arr[0] - (mids[0] - arr[0])
-            hi_edge = arr[-1] + (arr[-1] - mids[-1])
-            idx = np.searchsorted(mids, v, side="right").astype(np.int64)
+            idx = np.searchsorted(self.midpoints, v, side="right").astype(np.int64)
         if not clip:
             bad = ~np.isfinite(v) | (v < lo_edge) | (v >= hi_edge)
             if np.any(bad):

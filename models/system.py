@@ -98,11 +98,7 @@ def snap_clipped(grid: StateGrid, values) -> Discretised:
     for c, x in zip(grid.coordinates, v):
         if not math.isfinite(x):
             raise GridError(f"non-finite value {x} of coordinate {c.name!r}")
-        arr = np.asarray(c.values, dtype=float)
-        if arr.size == 1:
-            lo, hi = arr[0] - 0.5, arr[0] + 0.5
-        else:
-            lo, hi = arr[0] - 0.5 * (arr[1] - arr[0]), arr[-1] + 0.5 * (arr[-1] - arr[-2])
+        lo, hi = c.edges
         if not lo <= x < hi:
             clipped.append(c.name)
         idx.append(int(c.snap(x, clip=True)))

@@ -112,9 +112,8 @@ class GymSystem(System):
         # floats for the per-frame test of the macro step: bisect on the same midpoints numpy searches.
         self._mids, self._edges = [], []
         for c in self.grid.coordinates:
-            v = np.asarray(c.values, dtype=float)
-            self._mids.append((0.5 * (v[1:] + v[:-1])).tolist())
-            self._edges.append((float(v[0] - 0.5 * (v[1] - v[0])), float(v[-1] + 0.5 * (v[-1] - v[-2]))))
+            self._mids.append(c.midpoints.tolist())
+            self._edges.append(c.edges)
         shape = self.grid.shape
         self._strides = [int(np.prod(shape[k + 1:], dtype=np.int64)) for k in range(len(shape))]
 
