@@ -446,7 +446,7 @@ def test_pipelined_evaluation_sweeps_equal_plain_gauss_seidel():
     J0 = level[work].astype(float)
     a, b = J0.copy(), J0.copy()
     K.policy_sweeps_ell(pidx, pdat, g, rows.width, a, 21, 0.0, 1.0)
-    K.policy_sweeps_ell_blocked(pidx, pdat, g, rows.width, b, 21, 0.0, 1.0, int(K.band(rows.wptr, rows.widx, nA)) + 1, 8)
+    K.policy_sweeps_ell_blocked(pidx, pdat, g, rows.width, b, 21, 0.0, 1.0, rows.band + 1, 8)
     assert np.array_equal(a, b)
 
 

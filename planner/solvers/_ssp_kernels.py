@@ -195,7 +195,8 @@ def work_rows(indptr, indices, data, cost, m, allowed, new_id, work, width, size
 
     ``width > 0``: ELL layout, every row padded to ``width`` entries (padding:
     probability 0 on the row's own state), ``wptr`` is ``q * width``.
-    ``width == 0``: CSR layout. ``size`` is :func:`row_sizes`.
+    ``width == 0``: CSR layout. ``size`` is :func:`row_sizes`. Also returns
+    the band: the largest ``|j - s|`` over the entries (state ``s`` to state ``j``).
     """
     k = work.size
     wptr = np.zeros(k * m + 1, dtype=np.int64)
@@ -206,6 +207,7 @@ def work_rows(indptr, indices, data, cost, m, allowed, new_id, work, width, size
     wdat = np.zeros(nnz, dtype=np.float64)
     wcost = np.full(k * m, np.inf)
     wexit = np.zeros(k * m, dtype=np.bool_)
+    bw = 0
     for s in range(k):
         i = work[s]
         for u in range(m):
@@ -219,19 +221,58 @@ def work_rows(indptr, indices, data, cost, m, allowed, new_id, work, width, size
             for e in range(f, wptr[q + 1]):  # ELL padding
                 widx[e] = s
                 wdat[e] = 0.0
-    return wptr, widx, wdat, wcost, wexit
+            for e in range(wptr[q], f):
+                bw = max(bw, abs(widx[e] - s))
+    return wptr, widx, wdat, wcost, wexit, bw
 
 
 
 
 @nb.njit(**_OPTS)
-def bellman_sweep_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g):
-    """One Gauss-Seidel Bellman sweep in place (ELL rows): ``J(s) = min_u Q(s, u)``.
+def _dot(acc, dat, idx, J, base, width):
+    """``acc + sum_w dat[base + w] * J[idx[base + w]]`` in two interleaved chains (half the latency of one).
 
-    ``mu`` switches to the minimiser only on a strict improvement (by more than
-    ``improve_rtol * (1 + |Q(s, mu(s))|)``); the policy's ELL rows ``pidx``,
-    ``pdat``, ``g`` follow. Returns (max |change|, switches).
+    Inlined into the ELL kernels with a literal ``width`` (1-4, see :data:`FIXED_WIDTHS`), which the
+    compiler unrolls; the sum order is the same for every width, so all kernels agree bit for bit.
     """
+    if width == 1:
+        return acc + dat[base] * J[idx[base]]
+    if width == 2:
+        acc += dat[base] * J[idx[base]]
+        return acc + dat[base + 1] * J[idx[base + 1]]
+    if width == 3:
+        acc += dat[base] * J[idx[base]]
+        acc2 = dat[base + 1] * J[idx[base + 1]]
+        acc += dat[base + 2] * J[idx[base + 2]]
+        return acc + acc2
+    if width == 4:
+        acc += dat[base] * J[idx[base]]
+        acc2 = dat[base + 1] * J[idx[base + 1]]
+        acc += dat[base + 2] * J[idx[base + 2]]
+        acc2 += dat[base + 3] * J[idx[base + 3]]
+        return acc + acc2
+    return _dot_loop(acc, dat, idx, J, base, width)
+
+
+@nb.njit(**_OPTS)
+def _dot_loop(acc, dat, idx, J, base, width):
+    """:func:`_dot` for any ``width`` (the same sum order)."""
+    acc += dat[base] * J[idx[base]]
+    acc2 = dat[base + 1] * J[idx[base + 1]]
+    for w in range(2, width - 1, 2):
+        acc += dat[base + w] * J[idx[base + w]]
+        acc2 += dat[base + w + 1] * J[idx[base + w + 1]]
+    if width % 2:
+        acc += dat[base + width - 1] * J[idx[base + width - 1]]
+    return acc + acc2
+
+
+#: ELL widths with their own compiled copy of each sweep (wider rows use a loop of the same sum order).
+FIXED_WIDTHS = (1, 2, 3, 4)
+
+
+@nb.njit(**_OPTS)
+def _bellman_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g, fixed):
     k = J.size
     change = 0.0
     switches = 0
@@ -242,14 +283,9 @@ def bellman_sweep_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pd
         cur = mu[s]
         for u in range(m):
             q = s * m + u
-            c = wcost[q]
-            if c == np.inf:
-                continue
-            acc = 0.0
-            b = q * width
-            for w in range(width):
-                acc += wdat[b + w] * J[widx[b + w]]
-            acc += c
+            c = wcost[q]  # inf rows hold zero probabilities on the state itself: acc stays inf
+            acc = _dot(c, wdat, widx, J, q * width, width) if fixed else _dot_loop(c, wdat, widx, J, q * width,
+                                                                                    width)
             if u == cur:
                 qcur = acc
             if acc < best:
@@ -268,6 +304,25 @@ def bellman_sweep_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pd
             change = d
         J[s] = best
     return change, switches
+
+
+@nb.njit(**_OPTS)
+def bellman_sweep_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g):
+    """One Gauss-Seidel Bellman sweep in place (ELL rows): ``J(s) = min_u Q(s, u)``.
+
+    ``mu`` switches to the minimiser only on a strict improvement (by more than
+    ``improve_rtol * (1 + |Q(s, mu(s))|)``); the policy's ELL rows ``pidx``,
+    ``pdat``, ``g`` follow. Returns (max |change|, switches).
+    """
+    if width == 1:
+        return _bellman_ell(widx, wdat, wcost, m, 1, J, mu, improve_rtol, pidx, pdat, g, True)
+    if width == 2:
+        return _bellman_ell(widx, wdat, wcost, m, 2, J, mu, improve_rtol, pidx, pdat, g, True)
+    if width == 3:
+        return _bellman_ell(widx, wdat, wcost, m, 3, J, mu, improve_rtol, pidx, pdat, g, True)
+    if width == 4:
+        return _bellman_ell(widx, wdat, wcost, m, 4, J, mu, improve_rtol, pidx, pdat, g, True)
+    return _bellman_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g, False)
 
 
 @nb.njit(**_OPTS)
@@ -357,35 +412,78 @@ def policy_rows(wptr, widx, wdat, wcost, m, mu):
 
 
 @nb.njit(**_OPTS)
+def _policy_block(pidx, pdat, g, width, J, lo, hi, c, omega, fixed):
+    """One SOR pass (``omega = 1``: Gauss-Seidel) of ``J = g + P_mu J`` over states ``lo:hi``; returns max |change|."""
+    if omega == 1.0:
+        for s in range(lo, hi):
+            b = s * width
+            acc = _dot(g[s], pdat, pidx, J, b, width) if fixed else _dot_loop(g[s], pdat, pidx, J, b, width)
+            d = abs(acc - J[s])
+            J[s] = acc
+            if d > c:
+                c = d
+        return c
+    for s in range(lo, hi):
+        b = s * width
+        acc = _dot(g[s], pdat, pidx, J, b, width) if fixed else _dot_loop(g[s], pdat, pidx, J, b, width)
+        d = omega * (acc - J[s])
+        J[s] += d
+        d = abs(d)
+        if d > c:
+            c = d
+    return c
+
+
+@nb.njit(**_OPTS)
+def _policy_sweeps(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth, fixed):
+    """``depth`` sweeps pipelined over blocks of ``block`` states (``block >= J.size``: plain sweeps)."""
+    k = J.size
+    nblocks = (k + block - 1) // block
+    done = 0
+    last = np.inf
+    ch = np.zeros(depth)
+    while done < n_sweeps:
+        d_t = min(depth, n_sweeps - done)
+        for t in range(d_t):
+            ch[t] = 0.0
+        for step in range(nblocks + d_t - 1):
+            for t in range(d_t):
+                b = step - t
+                if b < 0 or b >= nblocks:
+                    continue
+                lo = b * block
+                ch[t] = _policy_block(pidx, pdat, g, width, J, lo, min(k, lo + block), ch[t], omega, fixed)
+        done += d_t
+        last = ch[d_t - 1]
+        stop = False
+        for t in range(d_t):
+            if ch[t] <= tol:
+                stop = True
+        if stop:
+            break
+    return done, last
+
+
+@nb.njit(**_OPTS)
+def _policy_sweeps_width(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth):
+    if width == 1:
+        return _policy_sweeps(pidx, pdat, g, 1, J, n_sweeps, tol, omega, block, depth, True)
+    if width == 2:
+        return _policy_sweeps(pidx, pdat, g, 2, J, n_sweeps, tol, omega, block, depth, True)
+    if width == 3:
+        return _policy_sweeps(pidx, pdat, g, 3, J, n_sweeps, tol, omega, block, depth, True)
+    if width == 4:
+        return _policy_sweeps(pidx, pdat, g, 4, J, n_sweeps, tol, omega, block, depth, True)
+    return _policy_sweeps(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth, False)
+
+
+@nb.njit(**_OPTS)
 def policy_sweeps_ell(pidx, pdat, g, width, J, n_sweeps, tol, omega):
     """Up to ``n_sweeps`` SOR sweeps (``omega = 1``: Gauss-Seidel) of ``J = g + P_mu J`` in place (ELL rows).
 
     Stops after a sweep whose max change is <= ``tol``. Returns (sweeps, last max change).
     """
-    k = J.size
-    change = np.inf
-    done = 0
-    while done < n_sweeps:
-        change = 0.0
-        for s in range(k):
-            base = s * width
-            acc = g[s]
-            acc2 = 0.0  # two chains, as in the pipelined kernel (same result bit for bit)
-            for w in range(0, width - 1, 2):
-                acc += pdat[base + w] * J[pidx[base + w]]
-                acc2 += pdat[base + w + 1] * J[pidx[base + w + 1]]
-            if width % 2:
-                acc += pdat[base + width - 1] * J[pidx[base + width - 1]]
-            acc += acc2
-            d = omega * (acc - J[s])
-            J[s] += d
-            d = abs(d)
-            if d > change:
-                change = d
-        done += 1
-        if change <= tol:
-            break
-    return done, change
+    return _policy_sweeps_width(pidx, pdat, g, width, J, n_sweeps, tol, omega, max(J.size, 1), 1)
 
 
 @nb.njit(**_OPTS)
@@ -491,70 +589,17 @@ def bound_checks(wptr, widx, wdat, wcost, m, L, U, mu):
 
 
 @nb.njit(**_OPTS)
-def band(wptr, widx, m):
-    """Largest ``|j - s|`` over the entries of the work rows (state ``s`` to state ``j``)."""
-    w = 0
-    for q in range(wptr.size - 1):
-        s = q // m
-        for e in range(wptr[q], wptr[q + 1]):
-            d = abs(widx[e] - s)
-            if d > w:
-                w = d
-    return w
-
-
-@nb.njit(**_OPTS)
 def policy_sweeps_ell_blocked(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth):
     """:func:`policy_sweeps_ell` with ``depth`` sweeps pipelined over blocks of ``block`` states.
 
-    Sweep ``t + 1`` runs one block behind sweep ``t``; with ``block`` at least
-    the band (:func:`band`), every update reads exactly the values a plain
-    Gauss-Seidel sweep would read, so the result is the same, but the rows are
-    read from memory once per ``depth`` sweeps instead of once per sweep.
-    Stops after the group of sweeps in which a sweep's change was <= ``tol``.
+    Sweep ``t + 1`` runs one block behind sweep ``t``; with ``block`` greater
+    than the band (returned by :func:`work_rows`), every update reads exactly
+    the values a plain Gauss-Seidel sweep would read, so the result is the
+    same, but the rows are read from memory once per ``depth`` sweeps instead
+    of once per sweep. Stops after the group of sweeps in which a sweep's
+    change was <= ``tol``.
     """
-    k = J.size
-    nblocks = (k + block - 1) // block
-    done = 0
-    last = np.inf
-    ch = np.zeros(depth)
-    while done < n_sweeps:
-        d_t = min(depth, n_sweeps - done)
-        for t in range(d_t):
-            ch[t] = 0.0
-        for step in range(nblocks + d_t - 1):
-            for t in range(d_t):
-                b = step - t
-                if b < 0 or b >= nblocks:
-                    continue
-                lo = b * block
-                hi = min(k, lo + block)
-                c = ch[t]
-                for s in range(lo, hi):
-                    base = s * width
-                    acc = g[s]
-                    acc2 = 0.0  # two chains: half the latency of one long sum
-                    for w in range(0, width - 1, 2):
-                        acc += pdat[base + w] * J[pidx[base + w]]
-                        acc2 += pdat[base + w + 1] * J[pidx[base + w + 1]]
-                    if width % 2:
-                        acc += pdat[base + width - 1] * J[pidx[base + width - 1]]
-                    acc += acc2
-                    d = omega * (acc - J[s])
-                    J[s] += d
-                    d = abs(d)
-                    if d > c:
-                        c = d
-                ch[t] = c
-        done += d_t
-        last = ch[d_t - 1]
-        stop = False
-        for t in range(d_t):
-            if ch[t] <= tol:
-                stop = True
-        if stop:
-            break
-    return done, last
+    return _policy_sweeps_width(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth)
 
 
 @nb.njit(**_OPTS)

@@ -17,13 +17,15 @@ Steps (all on whole arrays, the loops in :mod:`planner.solvers._ssp_kernels`):
    action only on a strict improvement), then ``eval_sweeps`` Gauss-Seidel sweeps
    of the current policy's linear system (a quarter of the work of a Bellman
    sweep with four actions), pipelined so that the rows stream from memory once
-   per 8 sweeps.
+   per 8 sweeps. Rows of up to 4 entries (ELL layout) have their own compiled
+   copy of each sweep with the row length fixed, which the compiler unrolls.
 5. **Exact end**: when a Bellman sweep switches no action and changes ``J`` by
    at most ``1e3 * tol``, the policy's system
    is swept (over-relaxed) to machine precision -- the change of a sweep within
-   a few ulps of ``max J`` -- and a Bellman pass must confirm the residual is
-   below ``tol``, else the rounds go on; the final policy is checked proper by
-   graph search.
+   a few ulps of ``max J`` -- and ``Q`` computed on the model itself must
+   confirm the Bellman residual is below ``tol``, else the rounds go on. The
+   final policy is proper when its own residual is below its smallest cost
+   (see ``_Final.proper_by_residual``), else graph search decides.
 
 Should the policy end up improper (possible only with zero-cost cycles), the
 exact :func:`~planner.solvers.policy_iteration` answers instead.
@@ -113,10 +115,11 @@ class _Rows:
         # ELL (fixed trip counts: no mispredicted loop exits) unless padding would cost much memory.
         self.width = int(width) if work.size and width > 0 and width * work.size * m <= 1.5 * total + work.size * m else 0
         self.K, self.m = K, m
-        self.wptr, self.widx, self.wdat, self.wcost, self.wexit = K.work_rows(
+        self.wptr, self.widx, self.wdat, self.wcost, self.wexit, band = K.work_rows(
             P.indptr, P.indices, P.data, cost, m, allowed, new_id, work, self.width, size)
-        # Evaluation sweeps pipelined over blocks of at least the band: same result, rows read once per group.
-        self.block = max(int(K.band(self.wptr, self.widx, m)) + 1, 512) if self.width else 0
+        # Evaluation sweeps pipelined over blocks wider than the band: same result, rows read once per group.
+        self.band = int(band)
+        self.block = max(self.band + 1, 512) if self.width else 0
 
     def bellman(self, J, mu, improve_rtol, prows):
         """One Bellman sweep; returns (change, switches, policy rows) -- ELL rows are updated in place."""
@@ -145,8 +148,12 @@ class _Rows:
         return self.K.bellman_check(self.wptr, self.widx, self.wdat, self.wcost, self.m, J, mu)
 
 
-def _mpi_loop(rows: _Rows, J: np.ndarray, mu: np.ndarray, opts: ModifiedPolicyIterationOptions):
-    """Rounds until a confirmed fixed point; returns (rounds, eval sweeps, converged)."""
+def _mpi_loop(rows: _Rows, J: np.ndarray, mu: np.ndarray, opts: ModifiedPolicyIterationOptions, confirm):
+    """Rounds until ``confirm(J)`` accepts a machine-precision end; returns (rounds, eval sweeps, converged, rows).
+
+    ``confirm`` computes the Bellman residual on the model itself (the caller
+    needs ``Q`` anyway) and says whether it is within ``tol``.
+    """
     rounds = sweeps = 0
     improve_rtol = float(opts.improve_rtol)
     prows = rows.policy(mu)
@@ -174,11 +181,51 @@ def _mpi_loop(rows: _Rows, J: np.ndarray, mu: np.ndarray, opts: ModifiedPolicyIt
                 if stall >= 8:  # as exact as doubles get
                     break
             previous = last
-        res, _ = rows.check(J, mu)
-        if res <= float(opts.tol):
-            return rounds, sweeps, True
+        if confirm(J):
+            return rounds, sweeps, True, prows
         improve_rtol = 0.0  # improvements below improve_rtol * (1 + J) still exceed tol: take any
-    return rounds, sweeps, False
+    return rounds, sweeps, False, prows
+
+
+class _Final:
+    """``J``, ``Q`` and the Bellman residual on the model itself, for the work states' values ``Jw``."""
+
+    def __init__(self, P, cost2, T, work, tol):
+        self.P, self.cost2, self.T, self.work, self.tol = P, cost2, T, work, float(tol)
+        self.J = np.full(T.size, np.inf)
+        self.J[T] = 0.0
+        self.fin = np.zeros(T.size, dtype=bool)
+        self.fin[work] = True
+        self.Q = None
+        self.residual = np.inf
+
+    def __call__(self, Jw: np.ndarray) -> bool:
+        self.J[self.work] = Jw
+        self.Q = q_from_J(self.P, self.cost2, self.T, self.J)
+        self.residual = float(np.max(np.abs(_column_min(self.Q)[self.fin] - self.J[self.fin]), initial=0.0))
+        return self.residual <= self.tol
+
+    def proper_by_residual(self, muw: np.ndarray) -> bool:
+        r"""Whether the residual alone proves the policy ``muw`` (on the work states) proper.
+
+        For any finite ``J`` and a closed class ``C`` of the policy's chain that
+        avoids the terminal set, with stationary distribution ``pi`` on ``C``:
+        :math:`\sum_C \pi_i (c_i + (PJ)_i - J_i) = \sum_C \pi_i c_i \ge \min c`.
+        So ``max |Q(i, mu(i)) - J(i)| < min c`` (with room for rounding) rules out
+        every such class: the policy reaches the terminal set almost surely.
+        Zero-cost rows give no proof (the caller then searches the graph).
+        """
+        if not self.work.size:
+            return True
+        c = self.cost2[self.work, muw]
+        c_min = float(c.min())
+        if not c_min > 0.0:
+            return False
+        qmu = self.Q[self.work, muw]
+        res_mu = float(np.max(np.abs(qmu - self.J[self.work])))
+        width = int(np.max(np.diff(self.P.indptr), initial=1))
+        room = 4.0 * (width + 2) * _EPS * (1.0 + float(np.max(self.J[self.work])) + float(c.max()))
+        return res_mu + room < c_min
 
 
 def modified_policy_iteration(model: TransitionModel,
@@ -239,8 +286,11 @@ def modified_policy_iteration(model: TransitionModel,
     # c_min * hops, 26 from 1.5 * mean cost * hops).
     Jw = _START_FACTOR * (float(pos.mean()) if pos.size else 0.0) * level[work].astype(float)
     muw = mu_all[work]
-    rounds, sweeps, converged = _mpi_loop(rows, Jw, muw, opts)
-    proper = bool(K.policy_is_proper(*rows.policy(muw), rows.wexit, m, muw)) if work.size else True
+    final = _Final(P, cost2, T, work, opts.tol)
+    rounds, sweeps, converged, prows = _mpi_loop(rows, Jw, muw, opts, final)
+    if not converged:
+        final(Jw)
+    proper = final.proper_by_residual(muw) or bool(K.policy_is_proper(*prows, rows.wexit, m, muw))
     if not proper:  # zero-cost cycles fooled the rounds: the exact method answers
         from planner.solvers.pi import policy_iteration
 
@@ -252,13 +302,8 @@ def modified_policy_iteration(model: TransitionModel,
         upper = np.full(n, np.inf)
         lower[T] = upper[T] = 0.0
         lower[work], upper[work] = lower_w, upper_w
-    J = np.full(n, np.inf)
-    J[T] = 0.0
-    J[work] = Jw
-    del rows
-    Q = q_from_J(P, cost2, T, J)
-    fin = np.isfinite(J) & ~T
-    residual = float(np.max(np.abs(_column_min(Q)[fin] - J[fin]), initial=0.0))
+    del rows, prows
+    J, Q, residual = final.J, final.Q, final.residual
     policy = greedy_policy_from_q(P, cost2, T, J, Q, tie_rtol=opts.tie_rtol)
     seconds = time.perf_counter() - t0
     stats = SolveStats(iterations=rounds, backups=int(work.size) * (rounds + sweeps), seconds=seconds,
