@@ -461,3 +461,23 @@ def test_compiled_deterministic_pass_equals_the_array_pass(monkeypatch):
     z = ssp({(0, 0): {1: 1.0}, (0, 1): {2: 1.0}, (1, 0): {0: 1.0}, (1, 1): {2: 1.0}},
             {(0, 0): 0.0, (0, 1): 1.0, (1, 0): 0.0, (1, 1): 1.0}, 3, 2, [2])
     assert solve(z).policy.tolist() == [1, 1, -1]  # zero-cost ties still take the progress rule
+
+
+def test_residual_proves_properness_only_when_it_must_hold():
+    # A finite J whose policy residual is below the policy's smallest cost rules out a closed class that
+    # avoids the goal; a trap (0 <-> 1 forever) can never pass, whatever J, and zero-cost rows prove nothing.
+    from planner.solvers import _ssp_kernels as K
+    from planner.solvers.mpi import _proper_by_residual
+
+    def rows(ptr, idx, dat, g):
+        return (np.array(ptr, dtype=np.int64), np.array(idx, dtype=np.int32), np.array(dat, dtype=float),
+                np.array(g, dtype=float))
+
+    trap = rows([0, 1, 2], [1, 0], [1.0, 1.0], [1.0, 1.0])
+    for J in ([5.0, 5.0], [0.0, 1.0], [3.0, 2.5], [1e6, 1e6 + 0.999]):
+        assert not _proper_by_residual(K, trap, np.array(J))
+    chain = rows([0, 0, 1], [0], [1.0], [1.0, 1.0])  # state 0 leaves to the goal, state 1 goes to 0
+    assert _proper_by_residual(K, chain, np.array([1.0, 2.0]))
+    assert not _proper_by_residual(K, chain, np.array([1.0, 3.5]))  # residual 1.5 >= min cost: no proof
+    free = rows([0, 0, 1], [0], [1.0], [0.0, 1.0])
+    assert not _proper_by_residual(K, free, np.array([0.0, 1.0]))

@@ -511,6 +511,24 @@ def policy_sweeps_csr(pptr, pidx, pdat, g, J, n_sweeps, tol, omega):
 
 
 @nb.njit(**_OPTS)
+def policy_residual(pptr, pidx, pdat, g, J):
+    """``max_s |g(s) + sum_e pdat[e] J[pidx[e]] - J(s)|`` (a Jacobi pass, no update), ``min g`` and ``max g``."""
+    res = 0.0
+    g_min = np.inf
+    g_max = -np.inf
+    for s in range(J.size):
+        acc = 0.0
+        for e in range(pptr[s], pptr[s + 1]):
+            acc += pdat[e] * J[pidx[e]]
+        d = abs(acc + g[s] - J[s])
+        if d > res:
+            res = d
+        g_min = min(g_min, g[s])
+        g_max = max(g_max, g[s])
+    return res, g_min, g_max
+
+
+@nb.njit(**_OPTS)
 def policy_is_proper(pptr, pidx, pdat, g, wexit, m, mu):
     """Whether every work state reaches the terminal set almost surely under ``mu``.
 

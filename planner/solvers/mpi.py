@@ -25,7 +25,7 @@ Steps (all on whole arrays, the loops in :mod:`planner.solvers._ssp_kernels`):
    a few ulps of ``max J`` -- and ``Q`` computed on the model itself must
    confirm the Bellman residual is below ``tol``, else the rounds go on. The
    final policy is proper when its own residual is below its smallest cost
-   (see ``_Final.proper_by_residual``), else graph search decides.
+   (see ``_proper_by_residual``), else graph search decides.
 
 Should the policy end up improper (possible only with zero-cost cycles), the
 exact :func:`~planner.solvers.policy_iteration` answers instead.
@@ -205,27 +205,25 @@ class _Final:
         self.residual = float(np.max(np.abs(_column_min(self.Q)[self.fin] - self.J[self.fin]), initial=0.0))
         return self.residual <= self.tol
 
-    def proper_by_residual(self, muw: np.ndarray) -> bool:
-        r"""Whether the residual alone proves the policy ``muw`` (on the work states) proper.
 
-        For any finite ``J`` and a closed class ``C`` of the policy's chain that
-        avoids the terminal set, with stationary distribution ``pi`` on ``C``:
-        :math:`\sum_C \pi_i (c_i + (PJ)_i - J_i) = \sum_C \pi_i c_i \ge \min c`.
-        So ``max |Q(i, mu(i)) - J(i)| < min c`` (with room for rounding) rules out
-        every such class: the policy reaches the terminal set almost surely.
-        Zero-cost rows give no proof (the caller then searches the graph).
-        """
-        if not self.work.size:
-            return True
-        c = self.cost2[self.work, muw]
-        c_min = float(c.min())
-        if not c_min > 0.0:
-            return False
-        qmu = self.Q[self.work, muw]
-        res_mu = float(np.max(np.abs(qmu - self.J[self.work])))
-        width = int(np.max(np.diff(self.P.indptr), initial=1))
-        room = 4.0 * (width + 2) * _EPS * (1.0 + float(np.max(self.J[self.work])) + float(c.max()))
-        return res_mu + room < c_min
+def _proper_by_residual(K, prows, J: np.ndarray) -> bool:
+    r"""Whether the policy's own residual proves it proper (it reaches the terminal set almost surely).
+
+    For any finite ``J`` and a closed class ``C`` of the policy's chain that
+    avoids the terminal set, with stationary distribution ``pi`` on ``C``:
+    :math:`\sum_C \pi_i (g_i + (P_\mu J)_i - J_i) = \sum_C \pi_i g_i \ge \min g`.
+    So ``max |g + P_mu J - J| < min g`` (with room for rounding) rules out every
+    such class. The work rows (self loops solved for) are a chain of their own
+    with the same closed classes. Zero-cost rows give no proof: the caller then
+    searches the graph.
+    """
+    if not J.size:
+        return True
+    pptr, pidx, pdat, g = prows
+    res, g_min, g_max = K.policy_residual(pptr, pidx, pdat, g, J)
+    width = int(np.max(np.diff(pptr), initial=0))
+    room = 4.0 * (width + 2) * _EPS * (1.0 + float(np.max(J)) + g_max)
+    return bool(g_min > 0.0 and res + room < g_min)
 
 
 def modified_policy_iteration(model: TransitionModel,
@@ -290,7 +288,7 @@ def modified_policy_iteration(model: TransitionModel,
     rounds, sweeps, converged, prows = _mpi_loop(rows, Jw, muw, opts, final)
     if not converged:
         final(Jw)
-    proper = final.proper_by_residual(muw) or bool(K.policy_is_proper(*prows, rows.wexit, m, muw))
+    proper = _proper_by_residual(K, prows, Jw) or bool(K.policy_is_proper(*prows, rows.wexit, m, muw))
     if not proper:  # zero-cost cycles fooled the rounds: the exact method answers
         from planner.solvers.pi import policy_iteration
 
