@@ -138,7 +138,6 @@ class _Checker:
         self._wcol = None
         self._index = None
         self._data_rank = None
-        self._entries = None
         cnt = np.diff(self.P.indptr)
         #: every row has the same number of entries: the full comparison is as cheap as the screen
         self.fixed_width = bool(cnt.size and cnt.min() == cnt.max())
@@ -256,20 +255,10 @@ class _Checker:
         aggregate usually list the same (block, probability) pairs in the same order; such rows are equal.
         Every other row gets the exact aggregated comparison.
         """
+        from reduction._kernels import positional_mismatch  # numba: compiled or read from cache on first use
+
         P = self.P
-        if self._entries is None:
-            cnt = np.diff(P.indptr)
-            ent_row = np.repeat(np.arange(P.shape[0], dtype=self.int_type), cnt)
-            self._entries = (cnt, ent_row, (np.arange(P.nnz) - P.indptr[ent_row]).astype(self.int_type))
-        cnt, ent_row, ent_off = self._entries
-        same = cnt == cnt[ref]
-        ref_pos = P.indptr[ref[ent_row]] + ent_off
-        live = same[ent_row]
-        ref_pos[~live] = 0
-        bk = block[P.indices]
-        mismatch = live & ((bk != bk[ref_pos]) | (P.data != P.data[ref_pos]))
-        odd = ~same
-        odd[ent_row[mismatch]] = True
+        odd = positional_mismatch(P.indptr, P.indices, P.data, block, ref)
         out = np.zeros(P.shape[0])
         bad = np.flatnonzero(odd)
         if bad.size:
