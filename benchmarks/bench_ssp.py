@@ -26,9 +26,16 @@ iteration and topological value iteration divided by our time (the sound row: St
 iteration divided by ours; the deterministic row: scipy's Dijkstra alone divided by ours). "peak mem"
 is the largest resident-set growth during our solve over the model's own arrays (P, cost, terminal).
 
+``--random``: instead of the mazes, the test suite's random SSPs (``tests/conftest.py::random_ssp``, drawn
+like ``tests/test_storm_oracle.py::params``: 2-8 states, 1-3 actions, 1-2 terminal states, integer or float
+costs, zero-cost rate 0 or 0.3, stochastic rows; 40 fixed draws). Per model, ``solve(model)`` best of 200 calls
+against Storm's VALUE_ITERATION and TOPOLOGICAL solve call best of 200 (``stormpy.model_checking`` on the MDP,
+environment and property built apart), the ratio Storm best / ours per model and the worst ratio.
+
 Usage::
 
     python benchmarks/bench_ssp.py --sizes 100000 1000000          # the issue-12 targets
+    python benchmarks/bench_ssp.py --random                        # the test suite's random SSPs
     python benchmarks/bench_ssp.py --quick                         # 1e3, 1e4
     python benchmarks/bench_ssp.py --sizes 1000 100000 --slips 0.2 --no-storm
 """
@@ -246,6 +253,51 @@ def rows_for(n_states: int, slip: float, args) -> list[dict]:
     return out
 
 
+def random_ssp_table(count: int = 40, repeat: int = 200, seed: int = 2026) -> str:
+    """``solve`` against Storm's solve call on ``count`` random SSPs drawn like the test suite's (see ``--random``)."""
+    import pathlib
+
+    import stormpy
+    from stormpy import environments as senv
+
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1] / "tests"))
+    from conftest import random_ssp
+
+    rng = np.random.default_rng(seed)
+    prop = stormpy.parse_properties('Rmin=? [F "goal"]')[0]
+    envs = {}
+    for method in ("VALUE_ITERATION", "TOPOLOGICAL"):
+        envs[method] = senv.Environment()
+        envs[method].solver().min_max().method = getattr(senv.MinMaxMethod, method)
+    lines = ["| # | seed | states | actions | terminal | costs | zero rate | our path | ours [us] | Storm VI [us] "
+             "| Storm topological [us] | Storm best / ours | max error vs Storm |",
+             "|---:|---:|---:|---:|---:|---|---:|---|---:|---:|---:|---:|---:|"]
+    ratios = []
+    for k in range(count):
+        p = dict(seed=int(rng.integers(0, 2**31)), n_states=int(rng.integers(2, 9)), n_actions=int(rng.integers(1, 4)),
+                 n_terminal=int(rng.integers(1, 3)), integer_costs=bool(rng.integers(0, 2)),
+                 zero_cost_rate=float(rng.choice([0.0, 0.3])))
+        model = random_ssp(**p, stochastic=True)
+        res, ours = timed(lambda model=model: solve(model), repeat=repeat)
+        mdp = to_stormpy(model)
+        storm = {}
+        for method, env in envs.items():
+            out, storm[method] = timed(lambda mdp=mdp, env=env: stormpy.model_checking(mdp, prop, environment=env),
+                                       repeat=repeat)
+        J_storm = np.array(out.get_value_vector(), dtype=float)
+        ratio = min(storm.values()) / ours
+        ratios.append(ratio)
+        lines.append(f"| {k} | {p['seed']} | {p['n_states']} | {p['n_actions']} | {p['n_terminal']} | "
+                     f"{'integer' if p['integer_costs'] else 'float'} | {p['zero_cost_rate']:g} | {res.method} | "
+                     f"{ours * 1e6:.1f} | {storm['VALUE_ITERATION'] * 1e6:.1f} | {storm['TOPOLOGICAL'] * 1e6:.1f} | "
+                     f"{ratio:.2f}x | {max_err(res.J, J_storm):.1e} |")
+    lines.append("")
+    lines.append(f"worst Storm best / ours: {min(ratios):.2f}x (median {float(np.median(ratios)):.2f}x; "
+                 f"{sum(r >= 1.0 for r in ratios)}/{len(ratios)} models at least as fast as Storm); best of "
+                 f"{repeat} calls each, Storm at its default precision (1e-6 relative)")
+    return "\n".join(lines)
+
+
 def table(rows: list[dict]) -> str:
     lines = ["| maze | states | tool | solve [s] | build [s] | max error | Bellman residual | Storm best / ours "
              "| peak mem / model | note |",
@@ -296,11 +348,16 @@ def main(argv=None) -> int:
     ap.add_argument("--networkx-max", type=int, default=1_000_000)
     ap.add_argument("--mdptoolbox-max", type=int, default=100_000)
     ap.add_argument("--no-storm", action="store_true")
+    ap.add_argument("--random", action="store_true", help="the test suite's random SSPs against Storm (no mazes)")
     args = ap.parse_args(argv)
     sizes = [1000, 10_000] if args.quick else args.sizes
     if any(not 0 < p <= 1 for p in args.slips):
         ap.error(f"--slips must lie in (0, 1], got {args.slips}")
     t_warm = warm_up()
+    if args.random:
+        print(random_ssp_table())
+        print(f"python {sys.version.split()[0]} on {platform.platform()}, {os.cpu_count()} cpus; {versions()}")
+        return 0
     rows = []
     for n in sizes:
         rows += rows_for(n, 0.0, args)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from models.errors import ModelError
@@ -76,10 +78,20 @@ def solve(model: TransitionModel, method: str = "auto", *,
     if method == "graph":
         return graph_shortest_paths(model, options)
     if method == "modified_policy_iteration":
-        return modified_policy_iteration(model, options)
+        # Small models: the same answer in one compiled call (the general path is Python overhead there).
+        small = _small_solver()(model, options)
+        return small if small is not None else modified_policy_iteration(model, options)
     if method == "policy_iteration":
         return policy_iteration(model, options)
     return value_iteration(model, options)
+
+
+@functools.cache
+def _small_solver():
+    """:func:`planner.solvers._small.solve_small`, imported on first use (numba; an import per call costs ~1 us)."""
+    from planner.solvers._small import solve_small
+
+    return solve_small
 
 
 def greedy_policy(model: TransitionModel, J: np.ndarray, *, tie_rtol: float = TIE_RTOL) -> np.ndarray:

@@ -1,0 +1,415 @@
+r"""Small stochastic models in one compiled call: exact policy iteration on a dense system.
+
+On a model of a few dozen states the general engine (:mod:`planner.solvers.mpi`)
+spends its time in Python, numpy and scipy overhead: sparse constructors, a
+dozen kernel dispatches, the zero-cost tie branch's reversed graph and
+Dijkstra. :func:`solve_small` does the whole solve in one numba kernel:
+
+1. **Prob1E** (``_ssp_kernels.prob1e``): live states and allowed actions;
+   the others get ``J = inf`` exactly.
+2. **Howard policy iteration** from the proper start
+   ``_ssp_kernels.descending_policy``: evaluate :math:`J^\mu` by Gaussian
+   elimination (no pivoting: an M-matrix) of :math:`(I - P_\mu) J = g_\mu` on the live
+   non-terminal states, then switch a state only where its best ``Q`` beats
+   the current action by more than ``improve_rtol * (1 + |Q|)``. Strict
+   improvements keep the policy proper (zero-cost cycles included); the final
+   policy is checked proper by graph search all the same (its ``J^mu`` with
+   ``T J = J`` is then optimal among proper policies). When no
+   state switches but the Bellman residual still exceeds ``tol``, the
+   improvement is repeated with ``improve_rtol = 0``, as the general engine does.
+3. **The engine's outputs**: ``Q`` with :func:`~planner.solvers._core.q_from_J`'s
+   float operations (``sum_j p_ij(u) J[j]`` in row order, then ``+ cost``, 0 at
+   terminal states), the Bellman residual over the finite non-terminal states,
+   and the greedy policy with :func:`~planner.solvers._core.greedy_policy_from_q`'s
+   tie rule, its zero-cost branch included (hop distances over tied rows from
+   the terminal set; the lowest-index tied action that moves closer, else the
+   lowest tied index).
+
+Anything doubtful (a pivot below :data:`PIVOT_MIN`, an improper or negative
+evaluation, more improvement steps than ``max_rounds``) returns ``None`` and
+the general engine answers.
+
+Note: numba's cache of :func:`_small_kernel` is keyed on this file only; after
+editing the kernels of ``_ssp_kernels`` it calls, touch this file (or clear
+``__pycache__``) so that the cached kernel is recompiled.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numba as nb
+import numpy as np
+
+from models.transition import TransitionModel
+from planner.solvers._ssp_kernels import descending_policy, prob1e, reverse_entries
+from planner.solvers.mpi import ModifiedPolicyIterationOptions
+from planner.solvers.result import SolveResult, SolveStats
+
+__all__ = ["solve_small", "MAX_STATES", "MAX_ROWS", "PIVOT_MIN"]
+
+#: Largest model (states, and state-action rows) solved here; larger ones go to the general engine.
+#: Measured (one shared-machine run, best of 30): slip-0.2 mazes of 64 / 100 / 144 states (4 actions) took
+#: 55 / 125 / 356 us here against 154 / 165 / 188 us on the general path; random SSPs (3 actions) of
+#: 64 / 96 / 128 states 47 / 123 / 615 us against 356 / 393 / 733 us: the dense O(k^3) evaluation
+#: overtakes the general path's fixed overhead at 100-150 states.
+MAX_STATES = 100
+MAX_ROWS = 600
+#: Smallest accepted pivot of the policy's system ``I - P_mu`` (1 - the probability of returning to the
+#: pivot's state); the final Bellman residual check (``<= tol``, as in the general engine) guards accuracy.
+PIVOT_MIN = 1e-10
+
+_DEFAULT = ModifiedPolicyIterationOptions()
+
+_OK, _SINGULAR, _IMPROPER, _NOT_CONVERGED = 0, 1, 2, 3
+
+
+@nb.njit(cache=True, nogil=True)
+def _policy_proper(rptr, rrow, m, terminal, work, mu, seen, queue):
+    """Whether every work state reaches the terminal set with positive probability under ``mu``."""
+    n = terminal.size
+    k = 0
+    for i in range(n):
+        seen[i] = terminal[i]
+        if terminal[i]:
+            queue[k] = i
+            k += 1
+    head = 0
+    while head < k:
+        j = queue[head]
+        head += 1
+        for e in range(rptr[j], rptr[j + 1]):
+            r = rrow[e]
+            i = r // m
+            if not seen[i] and mu[i] == r - i * m:
+                seen[i] = True
+                queue[k] = i
+                k += 1
+    for s in range(work.size):
+        if not seen[work[s]]:
+            return False
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def _evaluate(indptr, indices, data, c, m, work, pos, mu, A, b, J):
+    """``J[work] = J^mu`` by Gaussian elimination; False if a pivot is below ``PIVOT_MIN`` or ``J`` is not >= 0."""
+    k = work.size
+    for s in range(k):
+        for t in range(k):
+            A[s, t] = 0.0
+        A[s, s] = 1.0
+        r = work[s] * m + mu[work[s]]
+        b[s] = c[r]
+        for e in range(indptr[r], indptr[r + 1]):
+            t = pos[indices[e]]
+            if t >= 0:  # terminal successors have J = 0; allowed rows never reach hopeless states
+                A[s, t] -= data[e]
+    # No pivoting: I - P_mu of a proper policy is a nonsingular M-matrix, whose pivots are all positive and
+    # whose elimination only adds non-negative terms to b and to the off-diagonal entries (stable, J >= 0).
+    for col in range(k):
+        piv = A[col, col]
+        if not piv > PIVOT_MIN:
+            return False
+        for r in range(col + 1, k):
+            f = A[r, col] / piv
+            if f != 0.0:
+                for t in range(col + 1, k):
+                    A[r, t] -= f * A[col, t]
+                b[r] -= f * b[col]
+    for s in range(k - 1, -1, -1):
+        acc = b[s]
+        for t in range(s + 1, k):
+            acc -= A[s, t] * b[t]
+        b[s] = acc / A[s, s]
+        if not (b[s] >= 0.0 and b[s] < np.inf):  # J^mu of a proper policy with costs >= 0 is finite, >= 0
+            return False
+    for s in range(k):
+        J[work[s]] = b[s]
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def _improve(indptr, indices, data, c, m, allowed, self_loop, work, mu, J, improve_rtol):
+    """One Howard improvement at fixed ``J``; returns (switches, max_s |min_u Q(s, u) - J(s)|).
+
+    Pure self loops (``self_loop``) are skipped, as in the general engine: never strictly better.
+    """
+    switches = 0
+    res = 0.0
+    for s in range(work.size):
+        i = work[s]
+        cur = mu[i]
+        best = np.inf
+        bu = -1
+        qcur = np.inf
+        for u in range(m):
+            r = i * m + u
+            if not allowed[r] or self_loop[r]:
+                continue
+            acc = 0.0
+            for e in range(indptr[r], indptr[r + 1]):
+                acc += data[e] * J[indices[e]]
+            acc += c[r]
+            if u == cur:
+                qcur = acc
+            if acc < best:
+                best = acc
+                bu = u
+        if bu != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
+            mu[i] = bu
+            switches += 1
+        d = abs(best - J[i])
+        if d > res:
+            res = d
+    return switches, res
+
+
+@nb.njit(cache=True, nogil=True)
+def _q_and_residual(indptr, indices, data, c, terminal, m, J, Q, qmin):
+    """``Q`` as ``q_from_J`` computes it, ``qmin = min_u Q``, and the residual over finite non-terminal states."""
+    n = terminal.size
+    nrows = n * m
+    det = indptr[nrows] == nrows
+    for r in range(nrows):
+        if indptr[r + 1] - indptr[r] != 1:
+            det = False
+    for i in range(n):
+        q_i = np.inf
+        for u in range(m):
+            r = i * m + u
+            if terminal[i]:
+                q = 0.0
+            else:
+                if det:  # q_from_J's deterministic branch takes J[successor] itself
+                    q = J[indices[indptr[r]]]
+                else:  # scipy's CSR matvec: a sum from 0 in row order
+                    q = 0.0
+                    for e in range(indptr[r], indptr[r + 1]):
+                        q += data[e] * J[indices[e]]
+                q += c[r]
+            Q[i, u] = q
+            if u == 0 or q < q_i:
+                q_i = q
+        qmin[i] = q_i
+    res = 0.0
+    for i in range(n):
+        if np.isfinite(J[i]) and not terminal[i]:
+            d = abs(qmin[i] - J[i])
+            if d > res:
+                res = d
+    return res
+
+
+@nb.njit(cache=True, nogil=True)
+def _greedy(indptr, indices, c, terminal, m, J, Q, qmin, tie_rtol, rptr, rrow, queue, policy):
+    """``policy`` = the greedy policy of ``Q`` with ``greedy_policy_from_q``'s tie rule (see the module docstring)."""
+    n = terminal.size
+    policy[:] = -1
+    finite = np.empty(n, dtype=np.bool_)
+    thr = np.empty(n)
+    onep = 1.0 + tie_rtol
+    any_finite = False
+    top = 0.0
+    n_term = 0
+    for i in range(n):
+        finite[i] = np.isfinite(qmin[i]) and np.isfinite(J[i]) and not terminal[i]
+        t = qmin[i] * onep
+        t += tie_rtol
+        thr[i] = t
+        if finite[i]:
+            any_finite = True
+            if qmin[i] > top:
+                top = qmin[i]
+        if terminal[i]:
+            n_term += 1
+    if not any_finite:
+        return
+    tol_max = tie_rtol * (1.0 + top)
+    n_cheap = 0
+    for r in range(n * m):
+        if c[r] <= tol_max:
+            n_cheap += 1
+    if n_cheap <= m * n_term:  # no zero-cost cycle possible: the lowest tied index
+        for i in range(n):
+            if finite[i]:
+                p = m
+                for u in range(m):
+                    if Q[i, u] <= thr[i]:
+                        p = u
+                        break
+                policy[i] = p
+        return
+    # Hop distances from the terminal set over the tied rows of finite states (unreached: n + 1, like inf).
+    hop = np.full(n, n + 1, dtype=np.int64)
+    k = 0
+    for i in range(n):
+        if terminal[i]:
+            hop[i] = 0
+            queue[k] = i
+            k += 1
+    head = 0
+    while head < k:
+        j = queue[head]
+        head += 1
+        for e in range(rptr[j], rptr[j + 1]):
+            r = rrow[e]
+            i = r // m
+            if hop[i] == n + 1 and finite[i] and Q[i, r - i * m] <= thr[i]:
+                hop[i] = hop[j] + 1
+                queue[k] = i
+                k += 1
+    for i in range(n):
+        if not finite[i]:
+            continue
+        p = -1
+        first = -1
+        for u in range(m):
+            if not Q[i, u] <= thr[i]:
+                continue
+            if first < 0:
+                first = u
+            r = i * m + u
+            for e in range(indptr[r], indptr[r + 1]):
+                if hop[indices[e]] < hop[i]:
+                    p = u
+                    break
+            if p >= 0:
+                break
+        policy[i] = p if p >= 0 else max(first, 0)
+
+
+@nb.njit(cache=True, nogil=True)
+def _small_kernel(indptr, indices, data, cost, terminal, enabled, improve_rtol, tie_rtol, tol, max_steps,
+                  J, Q, policy, hopeless):
+    """The whole solve into ``J``, ``Q``, ``policy``, ``hopeless``; returns (evaluations, backups, residual, status)."""
+    n, m = cost.shape
+    nrows = n * m
+    c = np.empty(nrows)  # masked_cost, flat: inf at disabled actions
+    for i in range(n):
+        for u in range(m):
+            c[i * m + u] = cost[i, u] if enabled[i, u] else np.inf
+    rrow = np.empty(indptr[nrows], dtype=np.int64)
+    rptr = reverse_entries(indptr, indices, n, m, rrow)
+    live, allowed, order, level = prob1e(indptr, indices, rptr, rrow, m, terminal)
+    self_loop = np.zeros(nrows, dtype=np.bool_)
+    for r in range(nrows):
+        if indptr[r + 1] == indptr[r]:  # a disabled action's row is empty: never allowed
+            allowed[r] = False
+        d = 0.0
+        for e in range(indptr[r], indptr[r + 1]):
+            if indices[e] == r // m:
+                d += data[e]
+        self_loop[r] = d >= 1.0
+    mu = descending_policy(indptr, indices, data, c, m, allowed, live, terminal, level)
+    k = 0
+    for i in order:
+        if not terminal[i]:
+            k += 1
+    work = np.empty(k, dtype=np.int64)
+    pos = np.full(n, -1, dtype=np.int64)
+    k = 0
+    for i in order:
+        if not terminal[i]:
+            work[k] = i
+            pos[i] = k
+            k += 1
+    for i in range(n):
+        J[i] = 0.0 if terminal[i] else np.inf
+        hopeless[i] = not live[i]
+    A = np.empty((k, k))
+    b = np.empty(k)
+    seen = np.empty(n, dtype=np.bool_)
+    queue = np.empty(n, dtype=np.int64)
+    evaluations = 0
+    backups = 0
+    status = _OK
+    rtol = improve_rtol
+    switches = 1
+    # Howard's method takes a handful of steps; many more mean switches on rounding noise (improve_rtol = 0).
+    max_steps = min(max_steps, 2 * nrows + 16)
+    while k > 0 and switches > 0:
+        if evaluations >= max_steps:
+            status = _NOT_CONVERGED
+            break
+        if not _evaluate(indptr, indices, data, c, m, work, pos, mu, A, b, J):
+            status = _SINGULAR
+            break
+        evaluations += 1
+        switches, res = _improve(indptr, indices, data, c, m, allowed, self_loop, work, mu, J, rtol)
+        backups += k
+        if switches == 0 and res > tol and rtol > 0.0:
+            # Improvements below improve_rtol * (1 + |Q|) still exceed tol: take any.
+            rtol = 0.0
+            switches, res = _improve(indptr, indices, data, c, m, allowed, self_loop, work, mu, J, rtol)
+            backups += k
+    # The evaluated policy is proper (graph search): J = J^mu with T J = J (checked below) is then optimal.
+    if status == _OK and k > 0 and not _policy_proper(rptr, rrow, m, terminal, work, mu, seen, queue):
+        status = _IMPROPER
+    qmin = np.empty(n)
+    residual = _q_and_residual(indptr, indices, data, c, terminal, m, J, Q, qmin)
+    if status == _OK and not residual <= tol:
+        status = _NOT_CONVERGED
+    _greedy(indptr, indices, c, terminal, m, J, Q, qmin, tie_rtol, rptr, rrow, queue, policy)
+    return evaluations, backups, residual, status
+
+
+def solve_small(model: TransitionModel, opts: ModifiedPolicyIterationOptions | None = None) -> SolveResult | None:
+    """``modified_policy_iteration(model, opts)``'s answer for a small model in one compiled call, else ``None``.
+
+    Parameters
+    ----------
+    model : TransitionModel
+    opts : ModifiedPolicyIterationOptions, optional
+        ``improve_rtol``, ``tie_rtol``, ``tol`` and ``max_rounds`` (a cap on
+        improvement steps here) apply; the sweep options do not (the
+        evaluation is exact).
+
+    Returns
+    -------
+    SolveResult or None
+        ``method="modified_policy_iteration"``, ``stats.iterations`` the policy
+        evaluations (improvement steps), ``stats.backups`` the single-state
+        improvements. ``None`` when ``opts.sound`` is set, the model has more
+        than :data:`MAX_STATES` states or :data:`MAX_ROWS` state-action rows, or
+        the solve is numerically doubtful (see the module docstring): the
+        caller then runs the general engine.
+
+    Examples
+    --------
+    >>> from models.maze import grid_maze
+    >>> r = solve_small(grid_maze((4, 4), slip=0.2))
+    >>> r.method, bool(r.stats.converged), r.stats.residual < 1e-9
+    ('modified_policy_iteration', True, True)
+    """
+    opts = _DEFAULT if opts is None else opts
+    cost = model.cost
+    n, m = cost.shape
+    if opts.sound or n > MAX_STATES or n * m > MAX_ROWS:
+        return None
+    t0 = time.perf_counter()
+    P = model.P
+    J, Q = np.empty(n), np.empty((n, m))
+    policy, hopeless = np.empty(n, dtype=np.int64), np.empty(n, dtype=bool)
+    evaluations, backups, residual, status = _small_kernel(
+        P.indptr, P.indices, P.data, cost, model.terminal, model.enabled, opts.improve_rtol, opts.tie_rtol,
+        opts.tol, opts.max_rounds, J, Q, policy, hopeless)
+    if status != _OK:
+        return None
+    stats = _frozen(SolveStats, iterations=evaluations, backups=backups, seconds=time.perf_counter() - t0,
+                    residual=residual, converged=True)
+    return _frozen(SolveResult, J=J, policy=policy, Q=Q, method="modified_policy_iteration", stats=stats,
+                   hopeless=hopeless, lower=None, upper=None)
+
+
+def _frozen(cls, **fields):
+    """An instance of the frozen dataclass ``cls`` holding ``fields`` (every field), its ``__init__`` skipped.
+
+    The generated ``__init__`` of a frozen dataclass sets each field through
+    ``object.__setattr__``: measured 2.4 us for a ``SolveResult`` with its
+    ``SolveStats``, a quarter of a small solve; filling ``__dict__`` takes 0.8 us.
+    The instance is the same (a test compares it field by field with one built normally).
+    """
+    obj = object.__new__(cls)
+    obj.__dict__.update(fields)
+    return obj
