@@ -10,11 +10,18 @@ import scipy.sparse as sp
 from conftest import random_ssp
 from test_storm_oracle import assert_matches_storm, storm_rmin
 
-from models.maze import grid_maze
+from models.maze import grid_maze, paper_maze
 from models.transition import TransitionModel
-from planner.solvers import ModifiedPolicyIterationOptions, SolveResult, bellman_residual, solve
+from planner.solvers import (
+    GraphOptions,
+    ModifiedPolicyIterationOptions,
+    SolveResult,
+    bellman_residual,
+    graph_shortest_paths,
+    solve,
+)
 from planner.solvers._core import greedy_policy_from_q, masked_cost, q_from_J
-from planner.solvers._small import MAX_ROWS, MAX_STATES, solve_small
+from planner.solvers._small import MAX_GRAPH_STATES, MAX_ROWS, MAX_STATES, solve_small, solve_small_graph
 from planner.solvers.mpi import modified_policy_iteration
 
 
@@ -149,3 +156,26 @@ def test_sound_and_doubtful_cases_go_to_the_general_path():
     assert solve_small(mm, capped) is None
     r = solve(mm, options=capped)
     assert r.stats.iterations == 1 and r.stats.backups > 0  # the general path's counters (one Bellman sweep)
+
+
+def test_small_graph_path_equals_graph_shortest_paths():
+    models = [paper_maze(), grid_maze((12, 12), wall_density=0.4, seed=3)]
+    for k, p in enumerate(draws(300, seed=6, stochastic=False)):
+        models.append(random_ssp(**p) if k % 2 else with_mask(random_ssp(**p), seed=k))
+    for m in models:
+        if not m.is_deterministic:
+            continue
+        r, ref = solve_small_graph(m), graph_shortest_paths(m)
+        assert r.method == "graph" and (r.stats.iterations, r.stats.backups, r.stats.residual) == (1, 0, 0.0)
+        for name in ("J", "Q", "policy", "hopeless"):
+            assert np.array_equal(getattr(r, name), getattr(ref, name)), name
+    for p in draws(20, seed=7, stochastic=False):
+        m = random_ssp(**p)
+        assert_matches_storm(m, solve_small_graph(m).J, storm_rmin(m))
+
+
+def test_small_graph_path_declines():
+    assert solve_small_graph(grid_maze((4, 4), slip=0.2)) is None  # stochastic
+    assert solve_small_graph(paper_maze(), GraphOptions(backend="networkx")) is None
+    big = grid_maze((20, 20), seed=1)
+    assert big.n_states > MAX_GRAPH_STATES and solve_small_graph(big) is None

@@ -25,6 +25,9 @@ Dijkstra. :func:`solve_small` does the whole solve in one numba kernel:
    the terminal set; the lowest-index tied action that moves closer, else the
    lowest tied index).
 
+:func:`solve_small_graph` does the same for deterministic models: scipy's
+Dijkstra relaxations (the same floats), then the same ``Q`` and tie rule.
+
 Anything doubtful (a pivot below :data:`PIVOT_MIN`, an improper or negative
 evaluation, more improvement steps than ``max_rounds``) returns ``None`` and
 the general engine answers.
@@ -43,10 +46,12 @@ import numpy as np
 
 from models.transition import TransitionModel
 from planner.solvers._ssp_kernels import descending_policy, prob1e, reverse_entries
+from planner.solvers.graph import GraphOptions
 from planner.solvers.mpi import ModifiedPolicyIterationOptions
 from planner.solvers.result import SolveResult, SolveStats
 
-__all__ = ["solve_small", "MAX_STATES", "MAX_ROWS", "PIVOT_MIN"]
+__all__ = ["solve_small", "solve_small_graph", "MAX_STATES", "MAX_ROWS", "MAX_GRAPH_STATES", "MAX_GRAPH_ROWS",
+           "PIVOT_MIN"]
 
 #: Largest model (states, and state-action rows) solved here; larger ones go to the general engine.
 #: Measured (one shared-machine run, best of 30): slip-0.2 mazes of 64 / 100 / 144 states (4 actions) took
@@ -55,11 +60,17 @@ __all__ = ["solve_small", "MAX_STATES", "MAX_ROWS", "PIVOT_MIN"]
 #: overtakes the general path's fixed overhead at 100-150 states.
 MAX_STATES = 100
 MAX_ROWS = 600
+#: The same for deterministic models (:func:`solve_small_graph`, an O(n^2) Dijkstra). Measured (deterministic
+#: mazes, 4 actions, best of 30): 100 / 225 / 400 / 625 states took 22 / 67 / 173 / 387 us here against
+#: 181 / 179 / 200 / 222 us for :func:`~planner.solvers.graph_shortest_paths`.
+MAX_GRAPH_STATES = 300
+MAX_GRAPH_ROWS = 3000
 #: Smallest accepted pivot of the policy's system ``I - P_mu`` (1 - the probability of returning to the
 #: pivot's state); the final Bellman residual check (``<= tol``, as in the general engine) guards accuracy.
 PIVOT_MIN = 1e-10
 
 _DEFAULT = ModifiedPolicyIterationOptions()
+_DEFAULT_GRAPH = GraphOptions()
 
 _OK, _SINGULAR, _IMPROPER, _NOT_CONVERGED = 0, 1, 2, 3
 
@@ -354,6 +365,46 @@ def _small_kernel(indptr, indices, data, cost, terminal, enabled, improve_rtol, 
     return evaluations, backups, residual, status
 
 
+@nb.njit(cache=True, nogil=True)
+def _graph_kernel(indptr, indices, cost, terminal, enabled, tie_rtol, J, Q, policy, hopeless):
+    """Dijkstra from the terminal set into ``J`` (``d[j] + w`` as scipy's), then ``Q``, ``policy``, ``hopeless``.
+
+    Array-based Dijkstra (``O(n^2)``, no heap: the models are small); the relaxations are scipy's, so the
+    distances are the same floats.
+    """
+    n, m = cost.shape
+    nrows = n * m
+    c = np.empty(nrows)
+    for i in range(n):
+        for u in range(m):
+            c[i * m + u] = cost[i, u] if enabled[i, u] else np.inf
+    rrow = np.empty(indptr[nrows], dtype=np.int64)
+    rptr = reverse_entries(indptr, indices, n, m, rrow)
+    done = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        J[i] = 0.0 if terminal[i] else np.inf
+    for _ in range(n):
+        j = -1
+        for i in range(n):
+            if not done[i] and J[i] < np.inf and (j < 0 or J[i] < J[j]):
+                j = i
+        if j < 0:
+            break
+        done[j] = True
+        for e in range(rptr[j], rptr[j + 1]):
+            r = rrow[e]
+            i = r // m
+            d = J[j] + cost[i, r - i * m]
+            if d < J[i]:
+                J[i] = d
+    for i in range(n):
+        hopeless[i] = not J[i] < np.inf
+    qmin = np.empty(n)
+    _q_and_residual(indptr, indices, np.ones(indptr[nrows]), c, terminal, m, J, Q, qmin)
+    queue = np.empty(n, dtype=np.int64)
+    _greedy(indptr, indices, c, terminal, m, J, Q, J, tie_rtol, rptr, rrow, queue, policy)
+
+
 def solve_small(model: TransitionModel, opts: ModifiedPolicyIterationOptions | None = None) -> SolveResult | None:
     """``modified_policy_iteration(model, opts)``'s answer for a small model in one compiled call, else ``None``.
 
@@ -400,6 +451,44 @@ def solve_small(model: TransitionModel, opts: ModifiedPolicyIterationOptions | N
                     residual=residual, converged=True)
     return _frozen(SolveResult, J=J, policy=policy, Q=Q, method="modified_policy_iteration", stats=stats,
                    hopeless=hopeless, lower=None, upper=None)
+
+
+def solve_small_graph(model: TransitionModel, opts: GraphOptions | None = None) -> SolveResult | None:
+    """``graph_shortest_paths(model, opts)``'s answer for a small deterministic model in one compiled call, else ``None``.
+
+    Parameters
+    ----------
+    model : TransitionModel
+    opts : GraphOptions, optional
+
+    Returns
+    -------
+    SolveResult or None
+        ``method="graph"``, the same ``J`` (the same float additions as scipy's
+        Dijkstra), ``Q``, policy (``greedy_policy_from_q`` with ``qmin = J``) and
+        counters. ``None`` for a stochastic model, the ``"networkx"`` backend,
+        or more than :data:`MAX_GRAPH_STATES` states.
+
+    Examples
+    --------
+    >>> from models.maze import paper_maze
+    >>> solve_small_graph(paper_maze()).J.reshape(3, 3, 3)[:, :, 0].tolist()
+    [[6.0, 5.0, 4.0], [7.0, 8.0, 3.0], [0.0, 1.0, 2.0]]
+    """
+    opts = _DEFAULT_GRAPH if opts is None else opts
+    cost = model.cost
+    n, m = cost.shape
+    if opts.backend != "scipy" or n > MAX_GRAPH_STATES or n * m > MAX_GRAPH_ROWS or not model.is_deterministic:
+        return None
+    t0 = time.perf_counter()
+    P = model.P
+    J, Q = np.empty(n), np.empty((n, m))
+    policy, hopeless = np.empty(n, dtype=np.int64), np.empty(n, dtype=bool)
+    _graph_kernel(P.indptr, P.indices, cost, model.terminal, model.enabled, opts.tie_rtol, J, Q, policy, hopeless)
+    stats = _frozen(SolveStats, iterations=1, backups=0, seconds=time.perf_counter() - t0, residual=0.0,
+                    converged=True)
+    return _frozen(SolveResult, J=J, policy=policy, Q=Q, method="graph", stats=stats, hopeless=hopeless,
+                   lower=None, upper=None)
 
 
 def _frozen(cls, **fields):
