@@ -70,11 +70,15 @@ def assert_same_as_engine(model: TransitionModel, r: SolveResult) -> None:
 
 @pytest.mark.parametrize("stochastic", [True, False])
 def test_small_path_equals_the_engine_on_random_ssps(stochastic):
+    hopeless = free = 0
     for p in draws(300, seed=1 if stochastic else 2, stochastic=stochastic):
         m = random_ssp(**p)
         r = solve_small(m)
         assert r is not None, p
         assert_same_as_engine(m, r)
+        hopeless += bool(r.hopeless.any())
+        free += bool(np.any(m.cost[~m.terminal & ~r.hopeless] == 0))
+    assert hopeless >= 30 and free >= 30  # the draws cover J = inf and the zero-cost tie branch
 
 
 def test_small_path_equals_the_engine_with_control_sets():

@@ -36,8 +36,10 @@ def solve(model: TransitionModel, method: str = "auto", *,
     method : {"auto", "graph", "modified_policy_iteration", "policy_iteration", "value_iteration"}
         ``"auto"``: ``"graph"`` for deterministic models, else
         ``"modified_policy_iteration"`` (compiled sweeps, ends with the policy's
-        system solved to machine precision); with ``options`` given, the method
-        those options belong to.
+        system solved to machine precision; models of at most
+        ``planner.solvers._small.MAX_STATES`` states get the same answer from
+        exact policy iteration in one compiled call); with ``options`` given, the
+        method those options belong to.
     options : the method's options dataclass, optional
         ``GraphOptions``, ``ModifiedPolicyIterationOptions``, ``PolicyIterationOptions``
         or ``ValueIterationOptions``.
