@@ -286,15 +286,19 @@ def random_ssp_table(count: int = 40, repeat: int = 200, seed: int = 2026) -> st
                                        repeat=repeat)
         J_storm = np.array(out.get_value_vector(), dtype=float)
         ratio = min(storm.values()) / ours
-        ratios.append(ratio)
+        ratios.append((ratio, res.method))
         lines.append(f"| {k} | {p['seed']} | {p['n_states']} | {p['n_actions']} | {p['n_terminal']} | "
                      f"{'integer' if p['integer_costs'] else 'float'} | {p['zero_cost_rate']:g} | {res.method} | "
                      f"{ours * 1e6:.1f} | {storm['VALUE_ITERATION'] * 1e6:.1f} | {storm['TOPOLOGICAL'] * 1e6:.1f} | "
                      f"{ratio:.2f}x | {max_err(res.J, J_storm):.1e} |")
     lines.append("")
-    lines.append(f"worst Storm best / ours: {min(ratios):.2f}x (median {float(np.median(ratios)):.2f}x; "
-                 f"{sum(r >= 1.0 for r in ratios)}/{len(ratios)} models at least as fast as Storm); best of "
+    values = [r for r, _ in ratios]
+    lines.append(f"worst Storm best / ours: {min(values):.2f}x (median {float(np.median(values)):.2f}x; "
+                 f"{sum(r >= 1.0 for r in values)}/{len(values)} models at least as fast as Storm); best of "
                  f"{repeat} calls each, Storm at its default precision (1e-6 relative)")
+    for method in sorted({m for _, m in ratios}):
+        mine = [r for r, m in ratios if m == method]
+        lines.append(f"worst on our {method} path: {min(mine):.2f}x over {len(mine)} models")
     return "\n".join(lines)
 
 
