@@ -1,4 +1,4 @@
-r"""Small stochastic models in one compiled call: exact policy iteration on a dense system.
+r"""Small models in one compiled call: exact policy iteration on a dense system, or Dijkstra when deterministic.
 
 On a model of a few dozen states the general engine (:mod:`planner.solvers.mpi`)
 spends its time in Python, numpy and scipy overhead: sparse constructors, a
