@@ -251,12 +251,7 @@ def _dot(acc, dat, idx, J, base, width):
         acc += dat[base + 2] * J[idx[base + 2]]
         acc2 += dat[base + 3] * J[idx[base + 3]]
         return acc + acc2
-    return _dot_loop(acc, dat, idx, J, base, width)
-
-
-@nb.njit(**_OPTS)
-def _dot_loop(acc, dat, idx, J, base, width):
-    """:func:`_dot` for any ``width`` (the same sum order)."""
+    # Wider rows (the kernels write this loop out inline; the same sum order).
     acc += dat[base] * J[idx[base]]
     acc2 = dat[base + 1] * J[idx[base + 1]]
     for w in range(2, width - 1, 2):
@@ -272,7 +267,8 @@ FIXED_WIDTHS = (1, 2, 3, 4)
 
 
 @nb.njit(**_OPTS)
-def _bellman_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g, fixed):
+def _bellman_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g):
+    """:func:`bellman_sweep_ell` for a literal ``width`` of :data:`FIXED_WIDTHS` (:func:`_dot` unrolls)."""
     k = J.size
     change = 0.0
     switches = 0
@@ -283,9 +279,49 @@ def _bellman_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g
         cur = mu[s]
         for u in range(m):
             q = s * m + u
-            c = wcost[q]  # inf rows hold zero probabilities on the state itself: acc stays inf
-            acc = _dot(c, wdat, widx, J, q * width, width) if fixed else _dot_loop(c, wdat, widx, J, q * width,
-                                                                                    width)
+            # inf rows hold zero probabilities on the state itself: acc stays inf
+            acc = _dot(wcost[q], wdat, widx, J, q * width, width)
+            if u == cur:
+                qcur = acc
+            if acc < best:
+                best = acc
+                bu = u
+        if bu != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
+            mu[s] = bu
+            switches += 1
+            q = s * m + bu
+            g[s] = wcost[q]
+            for w in range(width):
+                pidx[s * width + w] = widx[q * width + w]
+                pdat[s * width + w] = wdat[q * width + w]
+        d = abs(best - J[s])
+        if d > change:
+            change = d
+        J[s] = best
+    return change, switches
+
+
+@nb.njit(**_OPTS)
+def _bellman_ell_any(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g):
+    """:func:`bellman_sweep_ell` for any ``width`` (the loop written out: a call per row costs more than it)."""
+    k = J.size
+    change = 0.0
+    switches = 0
+    for s in range(k):
+        best = np.inf
+        bu = -1
+        qcur = np.inf
+        cur = mu[s]
+        for u in range(m):
+            q = s * m + u
+            c = wcost[q]
+            if c == np.inf:
+                continue
+            acc = 0.0
+            b = q * width
+            for w in range(width):
+                acc += wdat[b + w] * J[widx[b + w]]
+            acc += c
             if u == cur:
                 qcur = acc
             if acc < best:
@@ -315,14 +351,14 @@ def bellman_sweep_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pd
     ``pdat``, ``g`` follow. Returns (max |change|, switches).
     """
     if width == 1:
-        return _bellman_ell(widx, wdat, wcost, m, 1, J, mu, improve_rtol, pidx, pdat, g, True)
+        return _bellman_ell(widx, wdat, wcost, m, 1, J, mu, improve_rtol, pidx, pdat, g)
     if width == 2:
-        return _bellman_ell(widx, wdat, wcost, m, 2, J, mu, improve_rtol, pidx, pdat, g, True)
+        return _bellman_ell(widx, wdat, wcost, m, 2, J, mu, improve_rtol, pidx, pdat, g)
     if width == 3:
-        return _bellman_ell(widx, wdat, wcost, m, 3, J, mu, improve_rtol, pidx, pdat, g, True)
+        return _bellman_ell(widx, wdat, wcost, m, 3, J, mu, improve_rtol, pidx, pdat, g)
     if width == 4:
-        return _bellman_ell(widx, wdat, wcost, m, 4, J, mu, improve_rtol, pidx, pdat, g, True)
-    return _bellman_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g, False)
+        return _bellman_ell(widx, wdat, wcost, m, 4, J, mu, improve_rtol, pidx, pdat, g)
+    return _bellman_ell_any(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g)
 
 
 @nb.njit(**_OPTS)
@@ -412,20 +448,21 @@ def policy_rows(wptr, widx, wdat, wcost, m, mu):
 
 
 @nb.njit(**_OPTS)
-def _policy_block(pidx, pdat, g, width, J, lo, hi, c, omega, fixed):
-    """One SOR pass (``omega = 1``: Gauss-Seidel) of ``J = g + P_mu J`` over states ``lo:hi``; returns max |change|."""
+def _policy_block(pidx, pdat, g, width, J, lo, hi, c, omega):
+    """One SOR pass (``omega = 1``: Gauss-Seidel) of ``J = g + P_mu J`` over states ``lo:hi``; returns max |change|.
+
+    ``width`` is a literal of :data:`FIXED_WIDTHS` (:func:`_dot` unrolls).
+    """
     if omega == 1.0:
         for s in range(lo, hi):
-            b = s * width
-            acc = _dot(g[s], pdat, pidx, J, b, width) if fixed else _dot_loop(g[s], pdat, pidx, J, b, width)
+            acc = _dot(g[s], pdat, pidx, J, s * width, width)
             d = abs(acc - J[s])
             J[s] = acc
             if d > c:
                 c = d
         return c
     for s in range(lo, hi):
-        b = s * width
-        acc = _dot(g[s], pdat, pidx, J, b, width) if fixed else _dot_loop(g[s], pdat, pidx, J, b, width)
+        acc = _dot(g[s], pdat, pidx, J, s * width, width)
         d = omega * (acc - J[s])
         J[s] += d
         d = abs(d)
@@ -435,8 +472,11 @@ def _policy_block(pidx, pdat, g, width, J, lo, hi, c, omega, fixed):
 
 
 @nb.njit(**_OPTS)
-def _policy_sweeps(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth, fixed):
-    """``depth`` sweeps pipelined over blocks of ``block`` states (``block >= J.size``: plain sweeps)."""
+def _policy_sweeps(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth):
+    """``depth`` sweeps pipelined over blocks of ``block`` states (``block >= J.size``: plain sweeps).
+
+    ``width`` is a literal of :data:`FIXED_WIDTHS`; :func:`_policy_sweeps_any` otherwise.
+    """
     k = J.size
     nblocks = (k + block - 1) // block
     done = 0
@@ -452,7 +492,54 @@ def _policy_sweeps(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth, 
                 if b < 0 or b >= nblocks:
                     continue
                 lo = b * block
-                ch[t] = _policy_block(pidx, pdat, g, width, J, lo, min(k, lo + block), ch[t], omega, fixed)
+                ch[t] = _policy_block(pidx, pdat, g, width, J, lo, min(k, lo + block), ch[t], omega)
+        done += d_t
+        last = ch[d_t - 1]
+        stop = False
+        for t in range(d_t):
+            if ch[t] <= tol:
+                stop = True
+        if stop:
+            break
+    return done, last
+
+
+@nb.njit(**_OPTS)
+def _policy_sweeps_any(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth):
+    """:func:`_policy_sweeps` for any ``width``, the loops written out (calls per row or block cost ~20 %)."""
+    k = J.size
+    nblocks = (k + block - 1) // block
+    done = 0
+    last = np.inf
+    ch = np.zeros(depth)
+    while done < n_sweeps:
+        d_t = min(depth, n_sweeps - done)
+        for t in range(d_t):
+            ch[t] = 0.0
+        for step in range(nblocks + d_t - 1):
+            for t in range(d_t):
+                b = step - t
+                if b < 0 or b >= nblocks:
+                    continue
+                lo = b * block
+                hi = min(k, lo + block)
+                c = ch[t]
+                for s in range(lo, hi):
+                    base = s * width
+                    acc = g[s]
+                    acc2 = 0.0  # two chains: the sum order of _dot
+                    for w in range(0, width - 1, 2):
+                        acc += pdat[base + w] * J[pidx[base + w]]
+                        acc2 += pdat[base + w + 1] * J[pidx[base + w + 1]]
+                    if width % 2:
+                        acc += pdat[base + width - 1] * J[pidx[base + width - 1]]
+                    acc += acc2
+                    d = omega * (acc - J[s])
+                    J[s] += d
+                    d = abs(d)
+                    if d > c:
+                        c = d
+                ch[t] = c
         done += d_t
         last = ch[d_t - 1]
         stop = False
@@ -467,14 +554,14 @@ def _policy_sweeps(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth, 
 @nb.njit(**_OPTS)
 def _policy_sweeps_width(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth):
     if width == 1:
-        return _policy_sweeps(pidx, pdat, g, 1, J, n_sweeps, tol, omega, block, depth, True)
+        return _policy_sweeps(pidx, pdat, g, 1, J, n_sweeps, tol, omega, block, depth)
     if width == 2:
-        return _policy_sweeps(pidx, pdat, g, 2, J, n_sweeps, tol, omega, block, depth, True)
+        return _policy_sweeps(pidx, pdat, g, 2, J, n_sweeps, tol, omega, block, depth)
     if width == 3:
-        return _policy_sweeps(pidx, pdat, g, 3, J, n_sweeps, tol, omega, block, depth, True)
+        return _policy_sweeps(pidx, pdat, g, 3, J, n_sweeps, tol, omega, block, depth)
     if width == 4:
-        return _policy_sweeps(pidx, pdat, g, 4, J, n_sweeps, tol, omega, block, depth, True)
-    return _policy_sweeps(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth, False)
+        return _policy_sweeps(pidx, pdat, g, 4, J, n_sweeps, tol, omega, block, depth)
+    return _policy_sweeps_any(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth)
 
 
 @nb.njit(**_OPTS)
