@@ -447,10 +447,10 @@ def solve_small(model: TransitionModel, opts: ModifiedPolicyIterationOptions | N
         opts.tol, opts.max_rounds, J, Q, policy, hopeless)
     if status != _OK:
         return None
-    stats = _frozen(SolveStats, iterations=evaluations, backups=backups, seconds=time.perf_counter() - t0,
-                    residual=residual, converged=True)
-    return _frozen(SolveResult, J=J, policy=policy, Q=Q, method="modified_policy_iteration", stats=stats,
-                   hopeless=hopeless, lower=None, upper=None)
+    stats = _frozen(SolveStats, {"iterations": evaluations, "backups": backups, "seconds": time.perf_counter() - t0,
+                                 "residual": residual, "converged": True})
+    return _frozen(SolveResult, {"J": J, "policy": policy, "Q": Q, "method": "modified_policy_iteration",
+                                 "stats": stats, "hopeless": hopeless, "lower": None, "upper": None})
 
 
 def solve_small_graph(model: TransitionModel, opts: GraphOptions | None = None) -> SolveResult | None:
@@ -485,18 +485,18 @@ def solve_small_graph(model: TransitionModel, opts: GraphOptions | None = None) 
     J, Q = np.empty(n), np.empty((n, m))
     policy, hopeless = np.empty(n, dtype=np.int64), np.empty(n, dtype=bool)
     _graph_kernel(P.indptr, P.indices, cost, model.terminal, model.enabled, opts.tie_rtol, J, Q, policy, hopeless)
-    stats = _frozen(SolveStats, iterations=1, backups=0, seconds=time.perf_counter() - t0, residual=0.0,
-                    converged=True)
-    return _frozen(SolveResult, J=J, policy=policy, Q=Q, method="graph", stats=stats, hopeless=hopeless,
-                   lower=None, upper=None)
+    stats = _frozen(SolveStats, {"iterations": 1, "backups": 0, "seconds": time.perf_counter() - t0,
+                                 "residual": 0.0, "converged": True})
+    return _frozen(SolveResult, {"J": J, "policy": policy, "Q": Q, "method": "graph", "stats": stats,
+                                 "hopeless": hopeless, "lower": None, "upper": None})
 
 
-def _frozen(cls, **fields):
+def _frozen(cls, fields: dict):
     """An instance of the frozen dataclass ``cls`` holding ``fields`` (every field), its ``__init__`` skipped.
 
     The generated ``__init__`` of a frozen dataclass sets each field through
     ``object.__setattr__``: measured 2.4 us for a ``SolveResult`` with its
-    ``SolveStats``, a quarter of a small solve; filling ``__dict__`` takes 0.8 us.
+    ``SolveStats``, a third of a small solve; filling ``__dict__`` takes 0.9 us.
     The instance is the same (a test compares it field by field with one built normally).
     """
     obj = object.__new__(cls)
