@@ -34,7 +34,9 @@ def solve(model: TransitionModel, method: str = "auto", *,
     ----------
     model : TransitionModel
     method : {"auto", "graph", "modified_policy_iteration", "policy_iteration", "value_iteration"}
-        ``"auto"``: ``"graph"`` for deterministic models, else
+        ``"auto"``: ``"graph"`` for deterministic models (at most
+        ``planner.solvers._small.MAX_GRAPH_STATES`` states: the same answer in
+        one compiled call), else
         ``"modified_policy_iteration"`` (compiled sweeps, ends with the policy's
         system solved to machine precision; models of at most
         ``planner.solvers._small.MAX_STATES`` states get the same answer from
@@ -78,10 +80,11 @@ def solve(model: TransitionModel, method: str = "auto", *,
     if options is not None and not isinstance(options, _OPTIONS[method]):
         raise ModelError(f"method {method!r} takes {_OPTIONS[method].__name__}, got {type(options).__name__}")
     if method == "graph":
-        return graph_shortest_paths(model, options)
-    if method == "modified_policy_iteration":
         # Small models: the same answer in one compiled call (the general path is Python overhead there).
-        small = _small_solver()(model, options)
+        small = _small_solvers()[1](model, options)
+        return small if small is not None else graph_shortest_paths(model, options)
+    if method == "modified_policy_iteration":
+        small = _small_solvers()[0](model, options)
         return small if small is not None else modified_policy_iteration(model, options)
     if method == "policy_iteration":
         return policy_iteration(model, options)
@@ -89,11 +92,12 @@ def solve(model: TransitionModel, method: str = "auto", *,
 
 
 @functools.cache
-def _small_solver():
-    """:func:`planner.solvers._small.solve_small`, imported on first use (numba; an import per call costs ~1 us)."""
-    from planner.solvers._small import solve_small
+def _small_solvers():
+    """``solve_small`` and ``solve_small_graph`` of :mod:`planner.solvers._small`, imported on first use (numba;
+    an import per call costs ~1 us)."""
+    from planner.solvers._small import solve_small, solve_small_graph
 
-    return solve_small
+    return solve_small, solve_small_graph
 
 
 def greedy_policy(model: TransitionModel, J: np.ndarray, *, tie_rtol: float = TIE_RTOL) -> np.ndarray:
