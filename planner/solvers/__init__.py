@@ -4,7 +4,8 @@ Modules: ``graph`` (networkx views, shortest paths), ``pi`` (policy iteration),
 ``mpi`` (modified policy iteration on compiled sweeps, the stochastic default),
 ``vi`` (value iteration), ``api`` (``solve``), ``_core`` (array kernels,
 reachability, the tie rule), ``_ssp_kernels`` (numba loops, imported on first
-use); they are named apart from the functions so that
+use), ``_small`` (models of up to a few hundred states in one compiled call,
+the same answers); they are named apart from the functions so that
 ``planner.solvers.policy_iteration`` is always the function.
 
 Imports only :mod:`models` (and numpy, scipy, networkx; numba lazily).

@@ -29,6 +29,12 @@ Steps (all on whole arrays, the loops in :mod:`planner.solvers._ssp_kernels`):
 
 Should the policy end up improper (possible only with zero-cost cycles), the
 exact :func:`~planner.solvers.policy_iteration` answers instead.
+
+:func:`planner.solvers.solve` sends models of at most
+``planner.solvers._small.MAX_STATES`` states to
+:func:`planner.solvers._small.solve_small` first: the same answer from exact
+policy iteration in one compiled call (here the fixed per-call cost of these
+steps would dominate).
 """
 
 from __future__ import annotations
