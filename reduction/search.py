@@ -367,6 +367,8 @@ class _Search:
         self.blocks_of: dict[tuple[int, ...], tuple[np.ndarray, np.ndarray]] = {}
         self.tests: dict[tuple[int, ...], LossTest] = {}
         self.d = model.grid.ndim
+        #: the grid's names and shape, read once (each read builds a tuple; candidates read them thousands of times)
+        self.coord_names, self.shape = model.coordinate_names, model.grid.shape
         self.product = model.n_states == model.grid.n_cells
         self.rng = np.random.default_rng(options.seed)
         self.exhaustive = self.d <= options.max_exhaustive
@@ -397,7 +399,7 @@ class _Search:
         return block, int(cells.size)
 
     def names(self, axes) -> tuple[str, ...]:
-        return tuple(self.model.coordinate_names[a] for a in axes)
+        return tuple(self.coord_names[a] for a in axes)
 
     # ------------------------------------------------------------------ candidates
     def enumerate(self) -> None:
@@ -408,7 +410,7 @@ class _Search:
                 for drop_axes in itertools.combinations(range(d), k):
                     self.candidate(drop_axes)
             return
-        single = tuple(a for a in range(d) if self.model.grid.shape[a] == 1
+        single = tuple(a for a in range(d) if self.shape[a] == 1
                        or np.unique(self.ck.index[:, a]).size == 1)
         current = single[: d - 1]
         if current:
@@ -435,8 +437,7 @@ class _Search:
 
     def _n_reduced(self, drop_axes) -> int:
         if self.product:
-            shape = self.model.grid.shape
-            return math.prod(shape) // math.prod(shape[a] for a in drop_axes)
+            return math.prod(self.shape) // math.prod(self.shape[a] for a in drop_axes)
         return self.blocks(drop_axes)[1]
 
     def _inherited(self, drop_axes, subsets, jfail) -> SearchCandidate | None:
@@ -469,7 +470,7 @@ class _Search:
                 return SearchCandidate(self.names(drop_axes), self.names(self.keep_axes(drop_axes)),
                                        self._n_reduced(drop_axes), True, "", 0.0, None, None, -1,
                                        False if jfail else None,
-                                       how=f"join of {','.join(r.dropped)} and {self.model.coordinate_names[a]}")
+                                       how=f"join of {','.join(r.dropped)} and {self.coord_names[a]}")
         return None
 
     def _checked(self, drop_axes, jfail) -> SearchCandidate:
