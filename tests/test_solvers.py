@@ -481,3 +481,45 @@ def test_residual_proves_properness_only_when_it_must_hold():
     assert not _proper_by_residual(K, chain, np.array([1.0, 3.5]))  # residual 1.5 >= min cost: no proof
     free = rows([0, 0, 1], [0], [1.0], [0.0, 1.0])
     assert not _proper_by_residual(K, free, np.array([0.0, 1.0]))
+
+
+@pytest.mark.parametrize("width", [3, 6, 9])
+def test_modified_policy_iteration_on_wide_rows_equals_policy_iteration(width):
+    # Rows of 1-4 entries run compiled copies with the row length fixed; wider rows run the written-out loops.
+    # Both must give policy iteration's exact answer (SuperLU), and the ELL layout must be the one taken.
+    from planner.solvers import _ssp_kernels as K
+    from planner.solvers.mpi import _Rows
+
+    rng = np.random.default_rng(width)
+    n, m = 1500, 3
+    rows = n * m
+    succ = np.minimum(np.arange(n)[:, None, None] + rng.integers(-40, 3, size=(n, m, width)), n - 1).clip(0)
+    w = rng.integers(1, 5, size=(n, m, width)).astype(float)
+    r = np.repeat(np.arange(rows), width)
+    P = sp.csr_matrix((w.ravel(), (r, succ.ravel())), shape=(rows, n))
+    P.sum_duplicates()
+    P = sp.csr_matrix(sp.diags(1.0 / np.asarray(P.sum(axis=1)).ravel()) @ P)
+    T = np.arange(n) < 5
+    P = sp.lil_matrix(P)
+    for i in np.flatnonzero(T):
+        for u in range(m):
+            P.rows[i * m + u], P.data[i * m + u] = [int(i)], [1.0]
+    cost = rng.integers(1, 5, size=(n, m)).astype(float)
+    cost[T] = 0.0
+    model = TransitionModel.from_arrays(sp.csr_matrix(P), cost, T)
+    mpi = modified_policy_iteration(model)
+    pi = policy_iteration(model)
+    assert mpi.stats.converged and mpi.stats.residual <= 1e-9
+    fin = np.isfinite(pi.J)
+    assert np.array_equal(fin, np.isfinite(mpi.J))
+    assert np.max(np.abs(mpi.J[fin] - pi.J[fin]) / (1.0 + pi.J[fin])) < 1e-10
+    assert np.array_equal(mpi.policy, pi.policy)
+    # the layout this test means to cover
+    Pp, c = model.P, np.asarray(model.cost).reshape(-1)
+    rrow = np.empty(Pp.nnz, dtype=np.int32)
+    rptr = K.reverse_entries(Pp.indptr, Pp.indices, n, m, rrow)
+    live, allowed, order, level = K.prob1e(Pp.indptr, Pp.indices, rptr, rrow, m, T)
+    work = order[~T[order]]
+    new_id = np.full(n, -1, dtype=np.int64)
+    new_id[work] = np.arange(work.size)
+    assert _Rows(K, Pp, c, m, allowed, new_id, work).width > (4 if width > 4 else 0)
