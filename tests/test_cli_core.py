@@ -95,6 +95,27 @@ def test_solve_stochastic_with_a_trap(tmp_path, capsys, method):
     assert out["policy"][:2] == ["a", "a"]
 
 
+def test_solve_sound_prints_bounds_that_bracket_the_exact_values(tmp_path, capsys):
+    from models.maze import grid_maze
+    from planner.solvers import solve
+
+    model = grid_maze((12, 12), slip=0.2, seed=3)
+    path = save_model(model, tmp_path / "slip.npz")
+    assert main(["solve", str(path), "--sound", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    J = solve(model, "policy_iteration").J
+    fin = np.isfinite(J)
+    lo = np.array([np.inf if v is None else v for v in out["lower"]])
+    up = np.array([np.inf if v is None else v for v in out["upper"]])
+    assert np.all(lo[fin] <= J[fin]) and np.all(J[fin] <= up[fin]) and np.array_equal(np.isfinite(up), fin)
+    assert 0.0 < out["gap"] < 1e-9
+    assert main(["solve", str(path), "--sound"]) == 0
+    assert "largest relative gap" in capsys.readouterr().out
+    assert main(["solve", str(path), "--sound", "--method", "graph"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--sound needs --method auto or modified_policy_iteration" in err[0]
+
+
 def test_export_writes_files_storm_reads(tmp_path, capsys):
     path = save_model(paper_maze(), tmp_path / "maze.npz")
     assert main(["export", str(path), "-o", str(tmp_path / "prism")]) == 0

@@ -1,7 +1,9 @@
-"""``stmplan solve MODEL [--method M] [--json]``: solve a model file exactly and summarise the result.
+"""``stmplan solve MODEL [--method M] [--sound] [--json]``: solve a model file exactly and summarise the result.
 
 A model that records its initial state in ``meta["initial"]`` (an imported PRISM model) also gets
 ``J_initial``, the optimal cost-to-go there (``null`` if infinite; a list for several initial states).
+``--sound`` adds certified bounds ``lower <= J* <= upper`` (modified policy iteration's ``sound=True``)
+and their largest relative gap ``max (upper - lower) / (1 + J)``.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ def register(subparsers) -> None:
     from planner.solvers import METHODS
 
     p.add_argument("--method", default="auto", help=f"solver method: {', '.join(METHODS)} (default auto)")
+    p.add_argument("--sound", action="store_true",
+                   help="also certify lower <= J* <= upper (method auto or modified_policy_iteration)")
     p.add_argument("--json", action="store_true", help="print J, policy and stats as JSON")
     p.set_defaults(func=run)
 
@@ -48,7 +52,20 @@ def result_summary(model, result) -> dict:
         "J": [finite_or_none(v) for v in J.tolist()],
         "policy": [model.actions[u] if u >= 0 else None for u in policy.tolist()],
         **_initial_summary(model, J),
+        **_bounds_summary(result),
     }
+
+
+def _bounds_summary(result) -> dict:
+    """``lower``, ``upper`` and the largest relative gap over finite states, when the solve certified bounds."""
+    if result.lower is None or result.upper is None:
+        return {}
+    J = np.asarray(result.J, dtype=float)
+    lo, up = np.asarray(result.lower, dtype=float), np.asarray(result.upper, dtype=float)
+    fin = np.isfinite(J)
+    gap = float(np.max((up[fin] - lo[fin]) / (1.0 + J[fin]), initial=0.0))
+    return {"lower": [finite_or_none(v) for v in lo.tolist()], "upper": [finite_or_none(v) for v in up.tolist()],
+            "gap": finite_or_none(gap)}
 
 
 def _initial_summary(model, J: np.ndarray) -> dict:
@@ -69,7 +86,14 @@ def run(args) -> int:
     from planner.solvers import solve
 
     model = load_model(args.model)
-    result = solve(model, method=args.method)
+    if args.sound:
+        from planner.solvers import ModifiedPolicyIterationOptions
+
+        if args.method not in ("auto", "modified_policy_iteration"):
+            raise ValueError(f"--sound needs --method auto or modified_policy_iteration, got {args.method!r}")
+        result = solve(model, "modified_policy_iteration", options=ModifiedPolicyIterationOptions(sound=True))
+    else:
+        result = solve(model, method=args.method)
     summary = result_summary(model, result)
     if args.json:
         print(json.dumps(summary, allow_nan=False))
@@ -90,4 +114,6 @@ def run(args) -> int:
     print(f"terminal: {summary['terminal']}, hopeless: {summary['hopeless']}")
     if "J_initial" in summary:
         print(f"J at the initial state {summary['initial']}: {summary['J_initial']}")
+    if "gap" in summary:
+        print(f"certified bounds lower <= J* <= upper: largest relative gap {summary['gap']:.3g}")
     return 0
