@@ -54,23 +54,14 @@ def per_sample(n_jobs: int, repeats: int) -> dict:
     jobs = [jobs[i] for i in rng.permutation(len(jobs))[:n_jobs]]
     sim = _simulator(system)
     _run_chunk(system, 1, 0, jobs[:10])  # warm up
-    best_pipe = np.inf
-    cpu_pipe = np.inf
-    for _ in range(repeats):
-        t, c = time.perf_counter(), time.process_time()
-        results = _run_chunk(system, 1, 0, jobs)
-        best_pipe = min(best_pipe, time.perf_counter() - t)
-        cpu_pipe = min(cpu_pipe, time.process_time() - c)
+    results = _run_chunk(system, 1, 0, jobs)
     settle = {tuple(r["job"]): r["record"]["t"] for r in results}
-    # raw Drake: the same start, reference and simulated time, one AdvanceTo, no checks, no measurement
     from models.scara.config import control_deltas
 
     deltas = np.asarray(control_deltas(cfg))
-    best_raw = np.inf
-    cpu_raw = np.inf
-    steps = 0
-    for _ in range(repeats):
-        t, c = time.perf_counter(), time.process_time()
+
+    def raw() -> int:
+        """Raw Drake: the same start, reference and simulated time, one AdvanceTo, no checks, no measurement."""
         steps = 0
         for job in jobs:
             st = start_state(cfg, grid, _unravel(grid, job[0]))
@@ -78,8 +69,23 @@ def per_sample(n_jobs: int, repeats: int) -> dict:
             sim.reset_pose(st.pose[0], st.pose[1], st.pose[2], ref)
             sim.simulator.AdvanceTo(settle[job])
             steps += int(round(settle[job] / cfg.sim.time_step))
-        best_raw = min(best_raw, time.perf_counter() - t)
-        cpu_raw = min(cpu_raw, time.process_time() - c)
+        return steps
+
+    # The two sides alternate (in alternating order), so that a slow spell of a shared or virtual machine
+    # falls on both; the best of each side is kept.
+    best_pipe = cpu_pipe = best_raw = cpu_raw = np.inf
+    steps = 0
+    for k in range(repeats):
+        for side in (("pipe", "raw") if k % 2 == 0 else ("raw", "pipe")):
+            t, c = time.perf_counter(), time.process_time()
+            if side == "pipe":
+                _run_chunk(system, 1, 0, jobs)
+                best_pipe = min(best_pipe, time.perf_counter() - t)
+                cpu_pipe = min(cpu_pipe, time.process_time() - c)
+            else:
+                steps = raw()
+                best_raw = min(best_raw, time.perf_counter() - t)
+                cpu_raw = min(cpu_raw, time.process_time() - c)
     n = len(jobs)
     return {"n": n, "pipeline_ms": 1e3 * best_pipe / n, "raw_ms": 1e3 * best_raw / n,
             "overhead": (best_pipe - best_raw) / best_raw, "step_us": 1e6 * best_raw / steps,
@@ -158,7 +164,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}, load {_load()}")
-    ps = per_sample(100 if args.quick else 300, 2 if args.quick else 3)
+    ps = per_sample(100 if args.quick else 300, 4 if args.quick else 8)
     print(f"\nper sample ({ps['n']} samples, best of repeats): pipeline {ps['pipeline_ms']:.2f} ms, raw Drake "
           f"{ps['raw_ms']:.2f} ms (same simulated time, mean {ps['settle_s']:.2f} s), overhead "
           f"{100 * ps['overhead']:.1f} %, one plant step {ps['step_us']:.1f} us, {ps['samples_per_s']:.0f} samples/s "
