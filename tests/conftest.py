@@ -6,10 +6,14 @@ hypothesis strategies in the solver and Storm tests). ``scara_k1``: the
 SCARA model extracted with K = 1 in this session (once, through the
 reproduce cache under the session's temporary folder), so that expected
 plans come from an extraction, not from numbers copied from an earlier run.
+``run_cli`` / ``assert_one_line_error``: the CLI in a subprocess and its
+one-line error contract. ``TINY_MC``: a small MountainCar-v0 config.
 """
 
 from __future__ import annotations
 
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -72,3 +76,45 @@ def random_ssp(seed: int, n_states: int, n_actions: int, n_terminal: int, *, sto
     cost[:n_terminal] = 0.0
     terminal = np.arange(n) < n_terminal
     return TransitionModel.from_arrays(P, cost, terminal)
+
+
+def run_cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    """``python -m planner.cli ARGS`` in a subprocess (text output captured, 120 s at most)."""
+    return subprocess.run([sys.executable, "-m", "planner.cli", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=120)
+
+
+def assert_one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> None:
+    """The CLI failed with one line ``stmplan: error: ...`` holding every needle, no traceback, no output."""
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("stmplan: error:")
+    assert "Traceback" not in proc.stderr and proc.stdout == ""
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+
+
+#: A small MountainCar-v0 config (9 x 7 cells, 2 samples): gym tests extract it in about a second.
+TINY_MC = """
+env_id = "MountainCar-v0"
+[[coordinates]]
+name = "position"
+range = [-1.2, 0.6]
+bins = 9
+[[coordinates]]
+name = "velocity"
+range = [-0.07, 0.07]
+bins = 7
+[[controls]]
+name = "left"
+action = 0
+[[controls]]
+name = "right"
+action = 2
+[macro_step]
+max_frames = 20
+[extract]
+samples = 2
+resets = 20
+"""

@@ -14,29 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
-
-TINY_MC = """
-env_id = "MountainCar-v0"
-[[coordinates]]
-name = "position"
-range = [-1.2, 0.6]
-bins = 9
-[[coordinates]]
-name = "velocity"
-range = [-0.07, 0.07]
-bins = 7
-[[controls]]
-name = "left"
-action = 0
-[[controls]]
-name = "right"
-action = 2
-[macro_step]
-max_frames = 20
-[extract]
-samples = 2
-resets = 20
-"""
+from conftest import TINY_MC
 
 
 def _need_pygame() -> None:

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import json
 import re
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from conftest import assert_one_line_error, run_cli
 
 from models import TransitionModel, save_model
 from models.maze import paper_maze
@@ -18,20 +17,6 @@ from planner.cli import main
 # Eq. 4 of the paper, rows ix, columns iy, identical on every iz layer; None = goal.
 EQ4_J = [[6, 5, 4], [7, 8, 3], [0, 1, 2]]
 EQ4_MU = [["uf", "uf", "ur"], ["ul", "ub", "ur"], [None, "ub", "ub"]]
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "planner.cli", *args], capture_output=True, text=True, timeout=120)
-
-
-def assert_one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> None:
-    assert proc.returncode != 0
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert lines[0].startswith("stmplan: error:")
-    assert "Traceback" not in proc.stderr and proc.stdout == ""
-    for needle in needles:
-        assert needle in lines[0], lines[0]
 
 
 def trap_model() -> TransitionModel:

@@ -10,6 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import TINY_MC, assert_one_line_error, run_cli
 
 from models import load_model, save_model
 from models.errors import ModelError
@@ -21,42 +22,6 @@ from models.gym.system import GymSystem
 from models.maze import paper_maze
 from planner.cli import main
 from planner.learning.qlearning import QLearningOptions, q_learning_env
-
-TINY_MC = """
-env_id = "MountainCar-v0"
-[[coordinates]]
-name = "position"
-range = [-1.2, 0.6]
-bins = 9
-[[coordinates]]
-name = "velocity"
-range = [-0.07, 0.07]
-bins = 7
-[[controls]]
-name = "left"
-action = 0
-[[controls]]
-name = "right"
-action = 2
-[macro_step]
-max_frames = 20
-[extract]
-samples = 2
-resets = 20
-"""
-
-
-def run_cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "planner.cli", *args], capture_output=True, text=True, timeout=120)
-
-
-def assert_one_line_error(proc: subprocess.CompletedProcess, *needles: str) -> None:
-    assert proc.returncode != 0
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert lines[0].startswith("stmplan: error:")
-    for needle in needles:
-        assert needle in lines[0], lines[0]
 
 
 @pytest.fixture

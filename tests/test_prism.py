@@ -15,13 +15,12 @@ from __future__ import annotations
 
 import json
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 import stormpy
 import stormpy.environments as storm_env
+from conftest import run_cli
 
 from models.errors import ModelError
 from models.export import export_drn, to_stormpy
@@ -193,10 +192,6 @@ def test_negative_reward_is_an_error(tmp_path):
 
 
 # ------------------------------------------------------------------ the command line
-def run_cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "planner.cli", *args], cwd=cwd, capture_output=True, text=True)
-
-
 def test_cli_import_reduce_and_solve(tmp_path):
     out = tmp_path / "csma.npz"
     r = run_cli("import", "prism", example("csma2-2.nm"), "--goal", "all_delivered", "-o", str(out), cwd=tmp_path)
