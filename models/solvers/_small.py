@@ -53,7 +53,7 @@ import numba as nb
 import numpy as np
 
 from models.solvers._core import discount_rows
-from models.solvers._ssp_kernels import descending_policy, prob1e, reverse_entries
+from models.solvers._ssp_kernels import compact_rows, descending_policy, greedy, prob1e, reverse_entries
 from models.solvers.graph import GraphOptions
 from models.solvers.mpi import ModifiedPolicyIterationOptions
 from models.solvers.result import SolveResult, SolveStats
@@ -82,12 +82,14 @@ _DEFAULT = ModifiedPolicyIterationOptions()
 _DEFAULT_GRAPH = GraphOptions()
 
 _OK, _SINGULAR, _IMPROPER, _NOT_CONVERGED = 0, 1, 2, 3
+#: An undiscounted model's ``disc`` and ``leave`` (one compiled specialisation for both kinds of model).
+_NO_DISC, _NO_LEAVE = np.empty(0), np.empty(0, dtype=np.bool_)
 
 
 @nb.njit(cache=True, nogil=True)
-def _policy_proper(rptr, rrow, m, terminal, work, mu, seen, queue, leave):
+def _policy_proper(rptr, rrow, grow, m, terminal, work, mu, seen, queue, leave):
     """Whether every work state reaches the terminal set (or, ``leave``, the stop state) with positive
-    probability under ``mu``."""
+    probability under ``mu`` (``rrow``: rows of :func:`~models.solvers._ssp_kernels.row_groups`, ``grow``)."""
     n = terminal.size
     k = 0
     for i in range(n):
@@ -95,7 +97,7 @@ def _policy_proper(rptr, rrow, m, terminal, work, mu, seen, queue, leave):
         if terminal[i]:
             queue[k] = i
             k += 1
-    if leave is not None:
+    if leave.size:
         for i in range(n):
             if not seen[i] and mu[i] >= 0 and leave[i * m + mu[i]]:
                 seen[i] = True
@@ -106,7 +108,7 @@ def _policy_proper(rptr, rrow, m, terminal, work, mu, seen, queue, leave):
         j = queue[head]
         head += 1
         for e in range(rptr[j], rptr[j + 1]):
-            r = rrow[e]
+            r = grow[rrow[e]]
             i = r // m
             if not seen[i] and mu[i] == r - i * m:
                 seen[i] = True
@@ -122,7 +124,7 @@ def _policy_proper(rptr, rrow, m, terminal, work, mu, seen, queue, leave):
 def _evaluate(indptr, indices, data, c, m, work, pos, mu, A, b, J, disc):
     """``J[work] = J^mu`` by Gaussian elimination; False if a pivot is below ``PIVOT_MIN`` or ``J`` is not >= 0.
 
-    ``disc`` (or ``None``): the system is ``(I - D_mu P_mu) J = g_mu``."""
+    ``disc`` (length 0 if none): the system is ``(I - D_mu P_mu) J = g_mu``."""
     k = work.size
     for s in range(k):
         for t in range(k):
@@ -133,7 +135,7 @@ def _evaluate(indptr, indices, data, c, m, work, pos, mu, A, b, J, disc):
         for e in range(indptr[r], indptr[r + 1]):
             t = pos[indices[e]]
             if t >= 0:  # terminal successors have J = 0; allowed rows never reach hopeless states
-                if disc is not None:
+                if disc.size:
                     A[s, t] -= disc[r] * data[e]
                 else:
                     A[s, t] -= data[e]
@@ -166,7 +168,7 @@ def _improve(indptr, indices, data, c, m, allowed, self_loop, work, mu, J, impro
     """One Howard improvement at fixed ``J``; returns (switches, max_s |min_u Q(s, u) - J(s)|).
 
     Pure self loops (``self_loop``) are skipped, as in the general engine: never strictly better.
-    ``disc`` (or ``None``): ``Q = c + d sum p J``.
+    ``disc`` (length 0 if none): ``Q = c + d sum p J``.
     """
     switches = 0
     res = 0.0
@@ -183,7 +185,7 @@ def _improve(indptr, indices, data, c, m, allowed, self_loop, work, mu, J, impro
             acc = 0.0
             for e in range(indptr[r], indptr[r + 1]):
                 acc += data[e] * J[indices[e]]
-            if disc is not None:
+            if disc.size:
                 acc *= disc[r]
             acc += c[r]
             if u == cur:
@@ -201,134 +203,19 @@ def _improve(indptr, indices, data, c, m, allowed, self_loop, work, mu, J, impro
 
 
 @nb.njit(cache=True, nogil=True)
-def _q_and_residual(indptr, indices, data, c, terminal, m, J, Q, qmin, disc):
-    """``Q`` as ``q_from_J`` computes it, ``qmin = min_u Q``, and the residual over finite non-terminal states."""
-    n = terminal.size
-    nrows = n * m
-    det = indptr[nrows] == nrows
-    for r in range(nrows):
-        if indptr[r + 1] - indptr[r] != 1:
-            det = False
-    for i in range(n):
-        q_i = np.inf
-        for u in range(m):
-            r = i * m + u
-            if terminal[i]:
-                q = 0.0
-            else:
-                if det:  # q_from_J's deterministic branch takes J[successor] itself
-                    q = J[indices[indptr[r]]]
-                else:  # scipy's CSR matvec: a sum from 0 in row order
-                    q = 0.0
-                    for e in range(indptr[r], indptr[r + 1]):
-                        q += data[e] * J[indices[e]]
-                if disc is not None:
-                    q *= disc[r]
-                q += c[r]
-            Q[i, u] = q
-            if u == 0 or q < q_i:
-                q_i = q
-        qmin[i] = q_i
-    res = 0.0
-    for i in range(n):
-        if np.isfinite(J[i]) and not terminal[i]:
-            d = abs(qmin[i] - J[i])
-            if d > res:
-                res = d
-    return res
-
-
-@nb.njit(cache=True, nogil=True)
-def _greedy(indptr, indices, c, terminal, m, J, Q, qmin, tie_rtol, rptr, rrow, queue, policy, leave):
-    """``policy`` = the greedy policy of ``Q`` with ``greedy_policy_from_q``'s tie rule (see the module docstring).
-
-    ``leave`` (or ``None``): rows that also enter the stop state of a discounted model (hop 0).
-    """
-    n = terminal.size
-    policy[:] = -1
-    finite = np.empty(n, dtype=np.bool_)
-    thr = np.empty(n)
-    onep = 1.0 + tie_rtol
-    any_finite = False
-    top = 0.0
-    n_term = 0
-    for i in range(n):
-        finite[i] = np.isfinite(qmin[i]) and np.isfinite(J[i]) and not terminal[i]
-        t = qmin[i] * onep
-        t += tie_rtol
-        thr[i] = t
-        if finite[i]:
-            any_finite = True
-            if qmin[i] > top:
-                top = qmin[i]
-        if terminal[i]:
-            n_term += 1
-    if not any_finite:
-        return
-    tol_max = tie_rtol * (1.0 + top)
-    n_cheap = 0
-    for r in range(n * m):
-        if c[r] <= tol_max:
-            n_cheap += 1
-    if n_cheap <= m * n_term:  # no zero-cost cycle possible: the lowest tied index
-        for i in range(n):
-            if finite[i]:
-                p = m
-                for u in range(m):
-                    if Q[i, u] <= thr[i]:
-                        p = u
-                        break
-                policy[i] = p
-        return
-    # Hop distances from the terminal set over the tied rows of finite states (unreached: n + 1, like inf).
-    hop = np.full(n, n + 1, dtype=np.int64)
-    k = 0
-    for i in range(n):
-        if terminal[i]:
-            hop[i] = 0
-            queue[k] = i
-            k += 1
-    if leave is not None:  # the stop state is at hop 0: its tied predecessors at hop 1
-        for i in range(n):
-            if finite[i]:
-                for u in range(m):
-                    if leave[i * m + u] and Q[i, u] <= thr[i]:
-                        hop[i] = 1
-                        queue[k] = i
-                        k += 1
-                        break
-    head = 0
-    while head < k:
-        j = queue[head]
-        head += 1
-        for e in range(rptr[j], rptr[j + 1]):
-            r = rrow[e]
-            i = r // m
-            if hop[i] == n + 1 and finite[i] and Q[i, r - i * m] <= thr[i]:
-                hop[i] = hop[j] + 1
-                queue[k] = i
-                k += 1
-    for i in range(n):
-        if not finite[i]:
-            continue
-        p = -1
-        first = -1
-        for u in range(m):
-            if not Q[i, u] <= thr[i]:
-                continue
-            if first < 0:
-                first = u
-            r = i * m + u
-            if leave is not None and leave[r]:
-                p = u
-                break
-            for e in range(indptr[r], indptr[r + 1]):
-                if hop[indices[e]] < hop[i]:
-                    p = u
-                    break
-            if p >= 0:
-                break
-        policy[i] = p if p >= 0 else max(first, 0)
+def _grouped(grow, c, disc, leave):
+    """``c``, ``disc`` and ``leave`` (per model row; the last two of length 0 if undiscounted) per grouped row."""
+    cc = np.empty(grow.size)
+    for q in range(grow.size):
+        cc[q] = c[grow[q]]
+    if disc.size == 0:
+        return cc, disc, leave
+    cd = np.empty(grow.size)
+    cl = np.empty(grow.size, dtype=np.bool_)
+    for q in range(grow.size):
+        cd[q] = disc[grow[q]]
+        cl[q] = leave[grow[q]]
+    return cc, cd, cl
 
 
 @nb.njit(cache=True, nogil=True)
@@ -336,7 +223,8 @@ def _small_kernel(indptr, indices, data, cost, terminal, enabled, improve_rtol, 
                   J, Q, policy, hopeless, disc, leave):
     """The whole solve into ``J``, ``Q``, ``policy``, ``hopeless``; returns (evaluations, backups, residual, status).
 
-    ``disc``, ``leave`` (flat per-row discount factors and ``disc < 1``, or both ``None``): a discounted model.
+    ``disc``, ``leave`` (flat per-row discount factors and ``disc < 1``, both of length 0 if none): a discounted
+    model.
     """
     n, m = cost.shape
     nrows = n * m
@@ -344,21 +232,24 @@ def _small_kernel(indptr, indices, data, cost, terminal, enabled, improve_rtol, 
     for i in range(n):
         for u in range(m):
             c[i * m + u] = cost[i, u] if enabled[i, u] else np.inf
-    rrow = np.empty(indptr[nrows], dtype=np.int64)
-    rptr = reverse_entries(indptr, indices, n, m, rrow)
-    live, allowed, order, level = prob1e(indptr, indices, rptr, rrow, m, terminal, leave)
+    rrow = np.empty(indptr[nrows], dtype=np.int32)
+    gptr, cptr, cact, qstate, grow = compact_rows(indptr, n, m)
+    cc, cd, cl = _grouped(grow, c, disc, leave)
+    rptr = reverse_entries(cptr, indices, n, rrow)
+    live, allowed_q, order, level = prob1e(cptr, indices, qstate, m, rptr, rrow, terminal, cl)
+    allowed = np.zeros(nrows, dtype=np.bool_)  # per model row (a disabled action's empty row: never)
+    for q in range(grow.size):
+        allowed[grow[q]] = allowed_q[q]
     self_loop = np.zeros(nrows, dtype=np.bool_)
     for r in range(nrows):
-        if indptr[r + 1] == indptr[r]:  # a disabled action's row is empty: never allowed
-            allowed[r] = False
         d = 0.0
         for e in range(indptr[r], indptr[r + 1]):
             if indices[e] == r // m:
                 d += data[e]
-        if disc is not None:
+        if disc.size:
             d *= disc[r]
         self_loop[r] = d >= 1.0
-    mu = descending_policy(indptr, indices, data, c, m, allowed, live, terminal, level, disc)
+    mu = descending_policy(gptr, cptr, indices, data, cc, cact, allowed_q, live, terminal, level, cd)
     k = 0
     for i in order:
         if not terminal[i]:
@@ -401,13 +292,13 @@ def _small_kernel(indptr, indices, data, cost, terminal, enabled, improve_rtol, 
             switches, res = _improve(indptr, indices, data, c, m, allowed, self_loop, work, mu, J, rtol, disc)
             backups += k
     # The evaluated policy is proper (graph search): J = J^mu with T J = J (checked below) is then optimal.
-    if status == _OK and k > 0 and not _policy_proper(rptr, rrow, m, terminal, work, mu, seen, queue, leave):
+    if status == _OK and k > 0 and not _policy_proper(rptr, rrow, grow, m, terminal, work, mu, seen, queue, leave):
         status = _IMPROPER
     qmin = np.empty(n)
-    residual = _q_and_residual(indptr, indices, data, c, terminal, m, J, Q, qmin, disc)
+    residual = greedy(gptr, cptr, indices, data, cc, cact, qstate, terminal, m, J, Q, qmin, cd, tie_rtol, rptr, rrow,
+                      policy, cl)
     if status == _OK and not residual <= tol:
         status = _NOT_CONVERGED
-    _greedy(indptr, indices, c, terminal, m, J, Q, qmin, tie_rtol, rptr, rrow, queue, policy, leave)
     return evaluations, backups, residual, status
 
 
@@ -424,8 +315,9 @@ def _graph_kernel(indptr, indices, cost, terminal, enabled, tie_rtol, J, Q, poli
     for i in range(n):
         for u in range(m):
             c[i * m + u] = cost[i, u] if enabled[i, u] else np.inf
-    rrow = np.empty(indptr[nrows], dtype=np.int64)
-    rptr = reverse_entries(indptr, indices, n, m, rrow)
+    rrow = np.empty(indptr[nrows], dtype=np.int32)
+    gptr, cptr, cact, qstate, grow = compact_rows(indptr, n, m)
+    rptr = reverse_entries(cptr, indices, n, rrow)
     done = np.zeros(n, dtype=np.bool_)
     for i in range(n):
         J[i] = 0.0 if terminal[i] else np.inf
@@ -438,7 +330,7 @@ def _graph_kernel(indptr, indices, cost, terminal, enabled, tie_rtol, J, Q, poli
             break
         done[j] = True
         for e in range(rptr[j], rptr[j + 1]):
-            r = rrow[e]
+            r = grow[rrow[e]]
             i = r // m
             d = J[j] + cost[i, r - i * m]
             if d < J[i]:
@@ -446,9 +338,9 @@ def _graph_kernel(indptr, indices, cost, terminal, enabled, tie_rtol, J, Q, poli
     for i in range(n):
         hopeless[i] = not J[i] < np.inf
     qmin = np.empty(n)
-    _q_and_residual(indptr, indices, np.ones(indptr[nrows]), c, terminal, m, J, Q, qmin, None)
-    queue = np.empty(n, dtype=np.int64)
-    _greedy(indptr, indices, c, terminal, m, J, Q, J, tie_rtol, rptr, rrow, queue, policy, None)
+    # Dijkstra's J[i] is J[j] + cost exactly, the same float as Q's: min_u Q = J.
+    greedy(gptr, cptr, indices, np.ones(indptr[nrows]), c[grow], cact, qstate, terminal, m, J, Q, qmin, _NO_DISC,
+           tie_rtol, rptr, rrow, policy, _NO_LEAVE)
 
 
 def solve_small(model: TransitionModel, opts: ModifiedPolicyIterationOptions | None = None) -> SolveResult | None:
@@ -491,7 +383,8 @@ def solve_small(model: TransitionModel, opts: ModifiedPolicyIterationOptions | N
     disc = discount_rows(model)
     evaluations, backups, residual, status = _small_kernel(
         P.indptr, P.indices, P.data, cost, model.terminal, model.enabled, opts.improve_rtol, opts.tie_rtol,
-        opts.tol, opts.max_rounds, J, Q, policy, hopeless, disc, None if disc is None else disc < 1.0)
+        opts.tol, opts.max_rounds, J, Q, policy, hopeless, _NO_DISC if disc is None else disc,
+        _NO_LEAVE if disc is None else disc < 1.0)
     if status != _OK:
         return None
     stats = _frozen(SolveStats, {"iterations": evaluations, "backups": backups, "seconds": time.perf_counter() - t0,

@@ -1,17 +1,24 @@
-"""Compiled (numba) kernels of the stochastic engine: reachability, renumbering, sweeps.
+"""Compiled (numba) kernels of the stochastic engine: reachability, components, renumbering, sweeps, Q.
 
 Imported lazily by :mod:`models.solvers.mpi` so that ``import planner`` stays fast.
-Every kernel works on plain CSR arrays: ``indptr``/``indices``/``data`` of
+The kernels that read the model take plain CSR arrays: ``indptr``/``indices``/``data`` of
 ``P`` (rows ``i * m + u``) and flat ``cost`` (``cost[i * m + u]``).
 
-Discounted models (``TransitionModel.discount``): the kernels that read the
-model's rows take ``disc`` (flat per-row factors ``d(i, u)``, 1 at terminal and
-disabled rows) and ``leave`` (``disc < 1``), or ``None`` for an undiscounted
-model; numba compiles the ``None`` case with those branches removed, so the
-undiscounted code is unchanged. A row with ``d < 1`` is read as the row of the
-SSP form (``TransitionModel.as_ssp``): probabilities ``d p_ij(u)`` and an exit
-``1 - d`` into a cost-free terminal stop state. The sweeps read only the work
-rows, which then hold ``d p`` already: they need no variant.
+**Work rows.** The sweeps read the *work rows*: per live non-terminal state ``s`` (in sweep
+order) only its allowed actions, ``sptr[s]:sptr[s + 1]`` (action ``wact[q]`` of row ``q``), each
+row ``Q(s, q) = wcost[q] + sum_e wdat[e] J[widx[e]]`` with its self loop solved for and terminal
+columns dropped (``wptr`` the row starts). A model with many disabled actions (a PRISM import)
+then costs what its enabled rows cost. A policy ``mu`` is a work row per state.
+
+**Discounted models** (``TransitionModel.discount``): the kernels that read the model's rows
+take ``disc`` (flat per-row factors ``d(i, u)``, 1 at terminal and disabled rows) and ``leave``
+(``disc < 1``), both of length 0 for an undiscounted model (one compiled specialisation for
+both kinds; the undiscounted arithmetic is unchanged). A row with ``d < 1`` is read as the row of
+the SSP form (``TransitionModel.as_ssp``): probabilities ``d p_ij(u)`` and an exit ``1 - d`` into a
+cost-free terminal stop state. The work rows then hold ``d p`` already.
+
+Every sum over a row runs in two interleaved chains (half the latency of one), in the same order
+in every kernel, so that sweeps, checks and the fixed-width evaluation agree bit for bit.
 """
 
 from __future__ import annotations
@@ -23,74 +30,74 @@ _OPTS = dict(cache=True, nogil=True, boundscheck=False)
 
 
 @nb.njit(**_OPTS)
-def reverse_entries(indptr, indices, n, m, rrow):
-    """Reverse adjacency over stored entries: for state ``j``, the rows ``r`` with ``p[r, j] > 0``.
+def compact_rows(indptr, n, m):
+    """The model's non-empty rows (its enabled actions) as a row-grouped matrix (Storm's layout).
 
-    ``rrow`` (length nnz, an integer type holding ``n * m``) is filled; returns ``rptr``.
+    Row ``q`` of the result is model row ``grow[q]``: state ``qstate[q]``, action ``cact[q]``, entries
+    ``cptr[q]:cptr[q + 1]`` of the model's own ``indices`` / ``data`` (an empty row has none, so the
+    entries of the other rows keep their places). State ``i`` owns rows ``gptr[i]:gptr[i + 1]``.
+    A model with every action enabled needs none of this: its grouping is the identity
+    (``gptr[i] = i * m``, ``cptr = indptr``, and ``cact``, ``qstate`` of length 0 tell the kernels so).
+    Returns ``gptr, cptr, cact, qstate, grow``.
     """
-    nrows = n * m
+    nq = 0
+    for r in range(n * m):
+        if indptr[r + 1] > indptr[r]:
+            nq += 1
+    gptr = np.empty(n + 1, dtype=np.int64)
+    cptr = np.empty(nq + 1, dtype=np.int32)  # the callers check nnz < 2**31
+    cact = np.empty(nq, dtype=np.int32)
+    qstate = np.empty(nq, dtype=np.int32)
+    grow = np.empty(nq, dtype=np.int64)
+    q = 0
+    for i in range(n):
+        gptr[i] = q
+        for u in range(m):
+            r = i * m + u
+            if indptr[r + 1] > indptr[r]:
+                cptr[q] = indptr[r]
+                cact[q] = u
+                qstate[q] = i
+                grow[q] = r
+                q += 1
+    gptr[n] = q
+    cptr[nq] = indptr[n * m]
+    return gptr, cptr, cact, qstate, grow
+
+
+@nb.njit(**_OPTS)
+def reverse_entries(cptr, cidx, n, rrow):
+    """Reverse adjacency over stored entries: for state ``j``, the rows ``q`` with ``p[q, j] > 0``.
+
+    ``rrow`` (length nnz, int32) is filled; returns ``rptr``.
+    """
     rptr = np.zeros(n + 1, dtype=np.int64)
-    for e in range(indptr[nrows]):
-        rptr[indices[e] + 1] += 1
+    nq = cptr.size - 1
+    for e in range(cptr[nq]):
+        rptr[cidx[e] + 1] += 1
     for j in range(n):
         rptr[j + 1] += rptr[j]
     fill = rptr[:-1].copy()
-    for r in range(nrows):
-        for e in range(indptr[r], indptr[r + 1]):
-            j = indices[e]
-            rrow[fill[j]] = r
+    for q in range(nq):
+        for e in range(cptr[q], cptr[q + 1]):
+            j = cidx[e]
+            rrow[fill[j]] = q
             fill[j] += 1
     return rptr
 
 
 @nb.njit(**_OPTS)
-def _backward_bfs(rptr, rrow, m, terminal, row_ok, live, order, level, leave):
-    """BFS from the terminal set over reversed entries of rows with ``row_ok``; fills ``live``, ``order``, ``level``.
-
-    Returns the number of states found (terminal states first in ``order``). With ``leave``
-    (rows that also exit into the stop state of a discounted model), the search from the
-    terminal set comes first (``level`` = hops to it), then the states with a ``row_ok``
-    leaving row not found yet, one level above the last, and the search goes on from them:
-    the same states as one search from the terminal set and the stop state, in an order
-    (and levels) that still run outward from the terminal set.
-    """
-    n = terminal.size
-    k = 0
-    for i in range(n):
-        live[i] = False
-    for i in range(n):
-        if terminal[i]:
-            live[i] = True
-            level[i] = 0
-            order[k] = i
-            k += 1
-    k = _bfs_from(rptr, rrow, m, row_ok, live, order, level, 0, k)
-    if leave is not None:
-        top = level[order[k - 1]] + 1 if k > 0 else 1
-        head = k
-        for r in range(leave.size):
-            if leave[r] and row_ok[r]:
-                i = r // m
-                if not live[i]:
-                    live[i] = True
-                    level[i] = top
-                    order[k] = i
-                    k += 1
-        k = _bfs_from(rptr, rrow, m, row_ok, live, order, level, head, k)
-    return k
-
-
-@nb.njit(**_OPTS)
-def _bfs_from(rptr, rrow, m, row_ok, live, order, level, head, k):
+def _bfs_from(rptr, rrow, qstate, m, row_ok, live, order, level, head, k):
     """Breadth-first search over reversed ``row_ok`` entries from ``order[head:k]``; returns the new ``k``."""
+    ident = qstate.size == 0
     while head < k:
         j = order[head]
         head += 1
         lj = level[j] + 1
         for e in range(rptr[j], rptr[j + 1]):
-            r = rrow[e]
-            if row_ok[r]:
-                i = r // m
+            q = rrow[e]
+            if row_ok[q]:
+                i = q // m if ident else qstate[q]
                 if not live[i]:
                     live[i] = True
                     level[i] = lj
@@ -100,185 +107,682 @@ def _bfs_from(rptr, rrow, m, row_ok, live, order, level, head, k):
 
 
 @nb.njit(**_OPTS)
-def prob1e(indptr, indices, rptr, rrow, m, terminal, leave):
+def _backward_bfs(rptr, rrow, qstate, m, terminal, row_ok, live, order, level, leave):
+    """BFS from the terminal set over reversed entries of rows with ``row_ok``; fills ``live``, ``order``, ``level``.
+
+    Returns the number of states found (terminal states first in ``order``). With ``leave``
+    (rows that also exit into the stop state of a discounted model; length 0 if none), the
+    search from the terminal set comes first (``level`` = hops to it), then the states with a
+    ``row_ok`` leaving row not found yet, one level above the last, and the search goes on from
+    them: the same states as one search from the terminal set and the stop state, in an order
+    (and levels) that still run outward from the terminal set.
+    """
+    n = terminal.size
+    ident = qstate.size == 0
+    k = 0
+    for i in range(n):
+        live[i] = False
+    for i in range(n):
+        if terminal[i]:
+            live[i] = True
+            level[i] = 0
+            order[k] = i
+            k += 1
+    k = _bfs_from(rptr, rrow, qstate, m, row_ok, live, order, level, 0, k)
+    if leave.size:
+        top = level[order[k - 1]] + 1 if k > 0 else 1
+        head = k
+        for q in range(leave.size):
+            if leave[q] and row_ok[q]:
+                i = q // m if ident else qstate[q]
+                if not live[i]:
+                    live[i] = True
+                    level[i] = top
+                    order[k] = i
+                    k += 1
+        k = _bfs_from(rptr, rrow, qstate, m, row_ok, live, order, level, head, k)
+    return k
+
+
+@nb.njit(**_OPTS)
+def prob1e(cptr, cidx, qstate, m, rptr, rrow, terminal, leave):
     """States that reach the terminal set almost surely under some policy (Storm's ``Prob1E``), and more.
 
-    ``leave``: rows that also exit into the stop state of a discounted model, or ``None``.
+    Rows of the grouped matrix (:func:`compact_rows`); ``leave``: rows that also exit into the stop
+    state of a discounted model (length 0 if none).
 
     Returns
     -------
     live : bool (n,)
-    allowed : bool (n * m,)  rows whose successors all lie in ``live``
+    allowed : bool (rows,)  the rows whose successors all lie in ``live``
     order : int64 (k,)  the live states in BFS order from the terminal set over allowed rows
-    level : int64 (n,)  hop distance over allowed rows (valid on live states)
+    level : int32 (n,)  hop distance over allowed rows (valid on live states)
     """
     n = terminal.size
-    nrows = n * m
+    nq = cptr.size - 1
     live = np.zeros(n, dtype=np.bool_)
     order = np.empty(n, dtype=np.int64)
-    level = np.zeros(n, dtype=np.int64)
-    allowed = np.ones(nrows, dtype=np.bool_)
-    k = _backward_bfs(rptr, rrow, m, terminal, allowed, live, order, level, leave)
+    level = np.zeros(n, dtype=np.int32)
+    allowed = np.ones(nq, dtype=np.bool_)
+    k = _backward_bfs(rptr, rrow, qstate, m, terminal, allowed, live, order, level, leave)
     while True:
         dropped = False
-        for r in range(nrows):
-            if not allowed[r]:
+        for q in range(nq):
+            if not allowed[q]:
                 continue
-            for e in range(indptr[r], indptr[r + 1]):
-                if not live[indices[e]]:
-                    allowed[r] = False
+            for e in range(cptr[q], cptr[q + 1]):
+                if not live[cidx[e]]:
+                    allowed[q] = False
                     dropped = True
                     break
         if not dropped:  # the same rows as the last search: the same set
             break
         before = k
-        k = _backward_bfs(rptr, rrow, m, terminal, allowed, live, order, level, leave)
+        k = _backward_bfs(rptr, rrow, qstate, m, terminal, allowed, live, order, level, leave)
         if k == before:  # the new set is a subset of the old one: same size, same set, same allowed rows
             break
     return live, allowed, order[:k].copy(), level
 
 
 @nb.njit(**_OPTS)
-def descending_policy(indptr, indices, data, cost, m, allowed, live, terminal, level, disc):
+def descending_policy(gptr, cptr, cidx, cdat, ccost, cact, allowed, live, terminal, level, disc):
     """Per live state the allowed action with the best ``cost / P(one hop closer)``: a proper policy.
 
     Every state moves with positive probability to a state of lower BFS level
     and never leaves the live set, so the policy reaches the terminal set
-    almost surely. -1 at terminal and non-live states. With ``disc`` the stop
-    state (level 0) is closer too: ``P = d P(closer) + 1 - d``.
+    almost surely. -1 at terminal and non-live states. With ``disc`` (per row, length > 0)
+    the stop state (level 0) is closer too: ``P = d P(closer) + 1 - d``.
     """
     n = terminal.size
     mu = np.full(n, -1, dtype=np.int64)
+    discounted = disc.size > 0
+    ident = cact.size == 0
     for i in range(n):
         if terminal[i] or not live[i]:
             continue
         best = np.inf
         li = level[i]
-        for u in range(m):
-            r = i * m + u
-            if not allowed[r]:
+        for q in range(gptr[i], gptr[i + 1]):
+            if not allowed[q]:
                 continue
             p = 0.0
-            for e in range(indptr[r], indptr[r + 1]):
-                if level[indices[e]] < li:
-                    p += data[e]
-            if disc is not None:
-                p = disc[r] * p + (1.0 - disc[r])
+            for e in range(cptr[q], cptr[q + 1]):
+                if level[cidx[e]] < li:
+                    p += cdat[e]
+            if discounted:
+                p = disc[q] * p + (1.0 - disc[q])
             if p > 0.0:
-                w = (cost[r] + 1e-300) / p
+                w = (ccost[q] + 1e-300) / p
                 if w < best:
                     best = w
-                    mu[i] = u
+                    mu[i] = q - gptr[i] if ident else cact[q]
     return mu
 
 
 @nb.njit(**_OPTS)
-def row_sizes(indptr, indices, m, allowed, new_id, work):
-    """Off-diagonal non-terminal entries per work row (0 for disallowed rows)."""
-    k = work.size
-    size = np.zeros(k * m, dtype=np.int64)
-    for s in range(k):
-        i = work[s]
-        for u in range(m):
-            r = i * m + u
-            if allowed[r]:
-                c = 0
-                for e in range(indptr[r], indptr[r + 1]):
-                    j = new_id[indices[e]]
-                    if j >= 0 and j != s:
-                        c += 1
-                size[s * m + u] = c
-    return size
+def work_rows(gptr, cptr, cidx, cdat, ccost, cact, m, allowed, work, new_id, level, terminal, disc, ell_slack):
+    """The work states' allowed rows in sweep order, columns renumbered, self loops solved for, terminal columns
+    dropped; and a proper start policy.
+
+    Rows of the grouped matrix (:func:`compact_rows`), ``allowed`` per row. ``work[s]`` is the work state
+    at sweep position ``s`` and ``new_id`` its inverse (-1 for the others: terminal states, whose
+    value is 0; non-live states never appear in allowed rows). Row ``q`` of state ``s`` holds
+    ``Q(s, wact[q]) = wcost[q] + sum_e wdat[e] * J[widx[e]]`` over the other work states, the
+    self-loop probability ``d`` solved for (cost and probabilities scaled by ``1 / (1 - d)``), so
+    that a Gauss-Seidel backup is exact in ``J(s)``. Pure self loops (``d >= 1``: never strictly
+    better than another action) are left out. ``disc`` (length 0 if none): the rows of a
+    discounted model's SSP form, whose stop state is terminal.
+
+    The start policy ``mu`` (a work row per state) is :func:`descending_policy`'s: per state the
+    row with the best ``cost / P(one hop closer)`` (``level``: hops to the terminal set; with
+    ``disc`` the stop state is closer too, ``P = d P(closer) + 1 - d``). Every state moves with
+    positive probability to a lower level and never leaves the live set: a proper policy.
+
+    The model is read in its own state order (sequential memory) in two passes, counts then
+    rows, each state's rows written at its sweep position (measured faster than reading in sweep
+    order on PRISM imports and mazes alike). ELL layout (every row padded to the
+    widest, padding: probability 0 on the row's own state; ``wptr[q] = q * width``) unless that
+    costs more than ``ell_slack`` times the entries plus one per row. Returns ``sptr, wact, wptr,
+    widx, wdat, wcost, wexit, mu`` (``wexit[q]``: the row enters the terminal set or the stop
+    state), the band (the largest ``|j - s|`` over the entries) and ``width`` (0: CSR).
+    """
+    sptr, ent0, width = _work_counts(gptr, cptr, cidx, cdat, allowed, work, new_id, terminal, disc, ell_slack)
+    return _fill_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, terminal, disc, sptr, ent0,
+                      width)
 
 
 @nb.njit(**_OPTS)
-def _fill_row(indptr, indices, data, cost, r, s, new_id, out_idx, out_dat, f, disc):
-    """Copy row ``r`` of work state ``s`` (scaled by ``1 / (1 - self loop)``) from ``f``.
+def _work_counts(gptr, cptr, cidx, cdat, allowed, work, new_id, terminal, disc, ell_slack):
+    """Pass 1 of :func:`work_rows`: each work state's first row and entry in sweep order, and the ELL width (0: CSR)."""
+    n = new_id.size
+    k = work.size
+    discounted = disc.size > 0
+    n_rows = np.zeros(n, dtype=np.int32)  # per model state, in its order
+    n_ents = np.zeros(n, dtype=np.int64)
+    widest = 0
+    for i in range(n):  # pass 1: rows and entries per state (a pure self loop, d >= 1, gets no row)
+        if new_id[i] < 0:
+            continue
+        c = 0
+        f = 0
+        for r in range(gptr[i], gptr[i + 1]):
+            if not allowed[r]:
+                continue
+            d = 0.0
+            g = 0
+            for e in range(cptr[r], cptr[r + 1]):
+                j = cidx[e]
+                if j == i:
+                    d += cdat[e]
+                elif not terminal[j]:
+                    g += 1
+            if discounted:
+                d *= disc[r]
+            if d < 1.0:
+                c += 1
+                f += g
+                widest = max(widest, g)
+        n_rows[i] = c
+        n_ents[i] = f
+    sptr = np.empty(k + 1, dtype=np.int64)
+    ent0 = np.empty(k + 1, dtype=np.int64)
+    sptr[0] = 0
+    ent0[0] = 0
+    for s in range(k):
+        i = work[s]
+        sptr[s + 1] = sptr[s] + n_rows[i]
+        ent0[s + 1] = ent0[s] + n_ents[i]
+    nq = sptr[k]
+    # ELL (every row padded to the widest: fixed trip counts) unless the padding would cost much memory.
+    width = widest if widest > 0 and widest * nq <= ell_slack * ent0[k] + nq else 0
+    if width > 0:
+        for s in range(k + 1):
+            ent0[s] = sptr[s] * width
+    return sptr, ent0, width
 
-    Returns (cost, end, whether the row enters the terminal set). With ``disc`` the row is
-    the SSP form's: probabilities times ``d = disc[r]``, entering the stop state when ``d < 1``.
+
+@nb.njit(**_OPTS)
+def _fill_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, terminal, disc, sptr, ent0, width):
+    """Pass 2 of :func:`work_rows`: the rows, at the positions :func:`_work_counts` gave."""
+    n = new_id.size
+    k = sptr.size - 1
+    nq = sptr[k]
+    discounted = disc.size > 0
+    ident = cact.size == 0
+    wact = np.empty(nq, dtype=np.int32)
+    wptr = np.empty(nq + 1, dtype=np.int64)
+    wptr[nq] = ent0[k]
+    widx = np.empty(ent0[k], dtype=np.int32)  # the caller checks k < 2**31
+    wdat = np.empty(ent0[k], dtype=np.float64)
+    wcost = np.empty(nq, dtype=np.float64)
+    wexit = np.zeros(nq, dtype=np.bool_)
+    mu = np.full(k, -1, dtype=np.int64)
+    band = 0
+    for i in range(n):  # pass 2: fill
+        s = new_id[i]
+        if s < 0:
+            continue
+        li = level[i]
+        q = sptr[s]
+        f = ent0[s]
+        best = np.inf
+        for r in range(gptr[i], gptr[i + 1]):
+            if not allowed[r]:
+                continue
+            a = cptr[r]
+            z = cptr[r + 1]
+            d = 0.0
+            for e in range(a, z):
+                if cidx[e] == i:
+                    d += cdat[e]
+            dr = disc[r] if discounted else 1.0
+            if discounted:
+                d *= dr
+            if d >= 1.0:
+                continue
+            sc = 1.0 / (1.0 - d)
+            exits = dr < 1.0
+            closer = 0.0
+            wptr[q] = f
+            for e in range(a, z):
+                j = cidx[e]
+                if j == i:
+                    continue
+                if level[j] < li:
+                    closer += cdat[e]
+                if terminal[j]:
+                    exits = True
+                    continue
+                t = new_id[j]
+                p = cdat[e]
+                if discounted:
+                    p *= dr
+                widx[f] = t
+                wdat[f] = p * sc
+                f += 1
+                if abs(t - s) > band:
+                    band = abs(t - s)
+            if width > 0:
+                while f < wptr[q] + width:  # ELL padding: probability 0 on the row's own state
+                    widx[f] = s
+                    wdat[f] = 0.0
+                    f += 1
+            if discounted:
+                closer = dr * closer + (1.0 - dr)
+            if closer > 0.0:
+                w = (ccost[r] + 1e-300) / closer
+                if w < best:
+                    best = w
+                    mu[s] = q
+            wact[q] = r - gptr[i] if ident else cact[r]
+            wcost[q] = ccost[r] * sc
+            wexit[q] = exits
+            q += 1
+    return sptr, wact, wptr, widx, wdat, wcost, wexit, mu, band, width
+
+
+@nb.njit(**_OPTS)
+def work_components(sptr, wptr, widx):
+    """Strongly connected components of the work states over their work rows (Tarjan, without recursion).
+
+    A component is completed after every component it reaches, so the ids (0, 1, ...) run
+    downstream first: a row of a state of component ``c`` reaches only states of components
+    ``<= c`` (the terminal set is not in the work rows). Returns ``comp`` (int32, per state) and
+    the number of components.
     """
-    d = 0.0
-    f0 = f
-    exits = False
-    for e in range(indptr[r], indptr[r + 1]):
-        j = new_id[indices[e]]
-        p = data[e]
-        if disc is not None:
-            p *= disc[r]
-        if j == s:
-            d += p
-        elif j >= 0:
-            out_idx[f] = j
-            out_dat[f] = p
+    k = sptr.size - 1
+    ept = np.empty(k + 1, dtype=np.int64)  # each state's entries: one lookup per state instead of two
+    for s in range(k + 1):
+        ept[s] = wptr[sptr[s]]
+    done = np.int32(2**31 - 1)  # the index of a finished state: never lowers a low link
+    index = np.full(k, -1, dtype=np.int32)
+    low = np.empty(k, dtype=np.int32)
+    comp = np.empty(k, dtype=np.int32)
+    stack = np.empty(k, dtype=np.int32)
+    call_v = np.empty(k, dtype=np.int32)
+    call_e = np.empty(k, dtype=np.int64)
+    sp = 0
+    counter = 0
+    ncomp = 0
+    for root in range(k):
+        if index[root] >= 0:
+            continue
+        index[root] = counter
+        low[root] = counter
+        counter += 1
+        stack[sp] = root
+        sp += 1
+        call_v[0] = root
+        call_e[0] = ept[root]
+        depth = 1
+        while depth > 0:
+            v = call_v[depth - 1]
+            e = call_e[depth - 1]
+            end = ept[v + 1]
+            pushed = False
+            while e < end:
+                w = widx[e]
+                e += 1
+                iw = index[w]
+                if iw < 0:
+                    call_e[depth - 1] = e
+                    index[w] = counter
+                    low[w] = counter
+                    counter += 1
+                    stack[sp] = w
+                    sp += 1
+                    call_v[depth] = w
+                    call_e[depth] = ept[w]
+                    depth += 1
+                    pushed = True
+                    break
+                if iw < low[v]:
+                    low[v] = iw
+            if pushed:
+                continue
+            depth -= 1
+            if low[v] == index[v]:
+                while True:
+                    sp -= 1
+                    w = stack[sp]
+                    index[w] = done
+                    comp[w] = ncomp
+                    if w == v:
+                        break
+                ncomp += 1
+            if depth > 0:
+                parent = call_v[depth - 1]
+                if low[v] < low[parent]:
+                    low[parent] = low[v]
+    return comp, ncomp
+
+
+@nb.njit(**_OPTS)
+def permute_work(sptr, wact, wptr, widx, wdat, wcost, wexit, mu, comp, ncomp):
+    """The work rows renumbered component by component (downstream first, the old order within each).
+
+    Returns the new ``sptr, wact, wptr, widx, wdat, wcost, wexit, mu``, the old position of every
+    new one (``perm``), each component's first position (``cstart``) and the band, the largest
+    ``|j - s|`` over the entries between two states of one component.
+    """
+    k = sptr.size - 1
+    cstart = np.zeros(ncomp + 1, dtype=np.int64)
+    for s in range(k):
+        cstart[comp[s] + 1] += 1
+    for c in range(ncomp):
+        cstart[c + 1] += cstart[c]
+    fill = cstart[:-1].copy()
+    perm = np.empty(k, dtype=np.int64)
+    newpos = np.empty(k, dtype=np.int32)
+    for s in range(k):
+        t = fill[comp[s]]
+        fill[comp[s]] += 1
+        perm[t] = s
+        newpos[s] = t
+    nq = wact.size
+    sptr2 = np.empty(k + 1, dtype=np.int64)
+    wact2 = np.empty(nq, dtype=np.int32)
+    wptr2 = np.empty(nq + 1, dtype=np.int64)
+    widx2 = np.empty(widx.size, dtype=np.int32)
+    wdat2 = np.empty(wdat.size, dtype=np.float64)
+    wcost2 = np.empty(nq, dtype=np.float64)
+    wexit2 = np.empty(nq, dtype=np.bool_)
+    mu2 = np.empty(k, dtype=np.int64)
+    q2 = 0
+    f2 = 0
+    band = 0
+    for t in range(k):
+        s = perm[t]
+        sptr2[t] = q2
+        lo = cstart[comp[s]]
+        mu2[t] = q2 + (mu[s] - sptr[s])
+        for q in range(sptr[s], sptr[s + 1]):
+            wact2[q2] = wact[q]
+            wcost2[q2] = wcost[q]
+            wexit2[q2] = wexit[q]
+            wptr2[q2] = f2
+            for e in range(wptr[q], wptr[q + 1]):
+                j = newpos[widx[e]]
+                widx2[f2] = j
+                wdat2[f2] = wdat[e]
+                f2 += 1
+                if j >= lo and abs(j - t) > band:
+                    band = abs(j - t)
+            q2 += 1
+    sptr2[k] = q2
+    wptr2[nq] = f2
+    return sptr2, wact2, wptr2, widx2, wdat2, wcost2, wexit2, mu2, perm, cstart, band
+
+
+@nb.njit(**_OPTS)
+def bellman_sweep(sptr, wptr, widx, wdat, wcost, J, mu, improve_rtol, lo, hi):
+    """One Gauss-Seidel Bellman sweep of states ``lo:hi`` in place: ``J(s) = min_q Q(s, q)``.
+
+    ``mu`` switches to the minimiser only on a strict improvement (by more than
+    ``improve_rtol * (1 + |Q(s, mu(s))|)``). Returns (max |change|, switches).
+    """
+    change = 0.0
+    switches = 0
+    for s in range(lo, hi):
+        best = np.inf
+        bq = -1
+        qcur = np.inf
+        cur = mu[s]
+        for q in range(sptr[s], sptr[s + 1]):
+            acc = wcost[q]
+            acc2 = 0.0
+            e = wptr[q]
+            end = wptr[q + 1]
+            while e + 1 < end:
+                acc += wdat[e] * J[widx[e]]
+                acc2 += wdat[e + 1] * J[widx[e + 1]]
+                e += 2
+            if e < end:
+                acc += wdat[e] * J[widx[e]]
+            acc += acc2
+            if q == cur:
+                qcur = acc
+            if acc < best:
+                best = acc
+                bq = q
+        if bq != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
+            mu[s] = bq
+            switches += 1
+        d = abs(best - J[s])
+        if d > change:
+            change = d
+        J[s] = best
+    return change, switches
+
+
+@nb.njit(**_OPTS)
+def improve(sptr, wptr, widx, wdat, wcost, J, mu, improve_rtol, lo, hi):
+    """Howard's improvement at fixed ``J`` over states ``lo:hi``: returns (switches, max_s |min_q Q - J(s)|)."""
+    switches = 0
+    res = 0.0
+    for s in range(lo, hi):
+        best = np.inf
+        bq = -1
+        qcur = np.inf
+        cur = mu[s]
+        for q in range(sptr[s], sptr[s + 1]):
+            acc = wcost[q]
+            acc2 = 0.0
+            e = wptr[q]
+            end = wptr[q + 1]
+            while e + 1 < end:
+                acc += wdat[e] * J[widx[e]]
+                acc2 += wdat[e + 1] * J[widx[e + 1]]
+                e += 2
+            if e < end:
+                acc += wdat[e] * J[widx[e]]
+            acc += acc2
+            if q == cur:
+                qcur = acc
+            if acc < best:
+                best = acc
+                bq = q
+        if bq != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
+            mu[s] = bq
+            switches += 1
+        d = abs(best - J[s])
+        if d > res:
+            res = d
+    return switches, res
+
+
+@nb.njit(**_OPTS)
+def bellman_check(sptr, wptr, widx, wdat, wcost, J, mu, lo, hi):
+    """Jacobi pass (no update) over ``lo:hi``: max of ``|min_q Q - J|`` and of ``|Q(s, mu(s)) - J|``."""
+    res = 0.0
+    res_mu = 0.0
+    for s in range(lo, hi):
+        best = np.inf
+        for q in range(sptr[s], sptr[s + 1]):
+            acc = wcost[q]
+            acc2 = 0.0
+            e = wptr[q]
+            end = wptr[q + 1]
+            while e + 1 < end:
+                acc += wdat[e] * J[widx[e]]
+                acc2 += wdat[e + 1] * J[widx[e + 1]]
+                e += 2
+            if e < end:
+                acc += wdat[e] * J[widx[e]]
+            acc += acc2
+            if acc < best:
+                best = acc
+            if q == mu[s]:
+                d = abs(acc - J[s])
+                if d > res_mu:
+                    res_mu = d
+        d = abs(best - J[s])
+        if d > res:
+            res = d
+    return res, res_mu
+
+
+@nb.njit(**_OPTS)
+def _eval_sweep(wptr, widx, wdat, wcost, J, mu, lo, hi, omega):
+    """One SOR sweep (``omega = 1``: Gauss-Seidel) of ``J = Q(., mu)`` over ``lo:hi`` on the work rows."""
+    c = 0.0
+    for s in range(lo, hi):
+        acc = wcost[mu[s]]
+        acc2 = 0.0
+        e = wptr[mu[s]]
+        end = wptr[mu[s] + 1]
+        while e + 1 < end:
+            acc += wdat[e] * J[widx[e]]
+            acc2 += wdat[e + 1] * J[widx[e + 1]]
+            e += 2
+        if e < end:
+            acc += wdat[e] * J[widx[e]]
+        acc += acc2
+        d = omega * (acc - J[s])
+        J[s] += d
+        d = abs(d)
+        if d > c:
+            c = d
+    return c
+
+
+@nb.njit(**_OPTS)
+def _solve_cycle(sptr, wptr, widx, wdat, wcost, J, mu, lo, hi, improve_rtol, tol, eval_sweeps, final_change,
+                 max_sweeps):
+    """Modified policy iteration on one component ``lo:hi`` to machine precision (its exits are final).
+
+    Rounds of one Bellman sweep and ``eval_sweeps`` evaluation sweeps; once a Bellman sweep switches
+    nothing and changes ``J`` by at most ``final_change``, the policy is swept until a sweep changes
+    ``J`` by a few ulps of ``max J`` (or stalls), and the component's Bellman residual must be within
+    ``tol``. Returns (done, Bellman sweeps, evaluation sweeps); not done after ``max_sweeps`` sweeps.
+    """
+    rounds = 0
+    sweeps = 0
+    rtol = improve_rtol
+    while rounds + sweeps < max_sweeps:
+        change, switches = bellman_sweep(sptr, wptr, widx, wdat, wcost, J, mu, rtol, lo, hi)
+        rounds += 1
+        if switches or change > final_change:
+            for _ in range(eval_sweeps):
+                sweeps += 1
+                if _eval_sweep(wptr, widx, wdat, wcost, J, mu, lo, hi, 1.0) == 0.0:
+                    break
+            continue
+        top = 0.0
+        for s in range(lo, hi):
+            top = max(top, J[s])
+        tol_eval = 8.0 * 2.220446049250313e-16 * (1.0 + top)
+        previous = np.inf
+        stall = 0
+        exact = False
+        while rounds + sweeps < max_sweeps:
+            last = _eval_sweep(wptr, widx, wdat, wcost, J, mu, lo, hi, 1.0)
+            sweeps += 1
+            if last <= tol_eval:
+                exact = True
+                break
+            if last >= previous:
+                stall += 1
+                if stall >= 8:  # as exact as doubles get
+                    exact = True
+                    break
+            previous = last
+        if not exact:  # out of budget before machine precision: a slowly mixing component, for the caller
+            return False, rounds, sweeps
+        res, _ = bellman_check(sptr, wptr, widx, wdat, wcost, J, mu, lo, hi)
+        if res <= tol:
+            return True, rounds, sweeps
+        rtol = 0.0  # improvements below improve_rtol * (1 + J) still exceed tol: take any
+    return False, rounds, sweeps
+
+
+@nb.njit(**_OPTS)
+def solve_chain(sptr, wptr, widx, wdat, wcost, cstart, c, small_max, J, mu, improve_rtol, tol, eval_sweeps,
+                final_change, max_sweeps):
+    """Components ``c, c + 1, ...`` in order until one larger than ``small_max`` states (or one not done).
+
+    A single state (its self loop solved for) takes one exact backup; a component of at most
+    ``small_max`` states :func:`_solve_cycle`. Returns (the first component left, most Bellman
+    sweeps of one component, backups).
+    """
+    ncomp = cstart.size - 1
+    backups = 0
+    most = 0
+    while c < ncomp:
+        lo = cstart[c]
+        hi = cstart[c + 1]
+        if hi - lo == 1:
+            best = np.inf
+            bq = mu[lo]
+            for q in range(sptr[lo], sptr[lo + 1]):
+                acc = wcost[q]
+                acc2 = 0.0
+                e = wptr[q]
+                end = wptr[q + 1]
+                while e + 1 < end:
+                    acc += wdat[e] * J[widx[e]]
+                    acc2 += wdat[e + 1] * J[widx[e + 1]]
+                    e += 2
+                if e < end:
+                    acc += wdat[e] * J[widx[e]]
+                acc += acc2
+                if acc < best:
+                    best = acc
+                    bq = q
+            J[lo] = best
+            mu[lo] = bq
+            backups += 1
+            most = max(most, 1)
+            c += 1
+            continue
+        if hi - lo > small_max:
+            break
+        done, rounds, sweeps = _solve_cycle(sptr, wptr, widx, wdat, wcost, J, mu, lo, hi, improve_rtol, tol,
+                                            eval_sweeps, final_change, max_sweeps)
+        backups += (rounds + sweeps) * (hi - lo)
+        if not done:
+            break
+        most = max(most, rounds)
+        c += 1
+    return c, most, backups
+
+
+@nb.njit(**_OPTS)
+def policy_rows(wptr, widx, wdat, wcost, mu, lo, hi, width):
+    """Rows of the policy over states ``lo:hi`` (one per state): ``J = g + sum_e pdat[e] * J[pidx[e]]``.
+
+    ``width > 0`` (ELL work rows of that width): ELL rows of the same width, so that a Bellman
+    sweep can replace a row in place; else CSR (``pptr``). Returns ``pptr, pidx, pdat, g, width``.
+    """
+    k = hi - lo
+    pptr = np.zeros(k + 1, dtype=np.int64)
+    for s in range(lo, hi):
+        q = mu[s]
+        pptr[s - lo + 1] = pptr[s - lo] + (width if width > 0 else wptr[q + 1] - wptr[q])
+    pidx = np.empty(pptr[k], dtype=widx.dtype)
+    pdat = np.empty(pptr[k], dtype=np.float64)
+    g = np.empty(k, dtype=np.float64)
+    for s in range(lo, hi):
+        q = mu[s]
+        g[s - lo] = wcost[q]
+        f = pptr[s - lo]
+        for e in range(wptr[q], wptr[q + 1]):
+            pidx[f] = widx[e]
+            pdat[f] = wdat[e]
             f += 1
-        else:
-            exits = True
-    if disc is not None and disc[r] < 1.0:
-        exits = True
-    if d >= 1.0:  # a pure self loop: never strictly better than another action
-        return np.inf, f, False
-    sc = 1.0 / (1.0 - d)
-    for e in range(f0, f):
-        out_dat[e] *= sc
-    return cost[r] * sc, f, exits
-
-
-@nb.njit(**_OPTS)
-def work_rows(indptr, indices, data, cost, m, allowed, new_id, work, width, size, disc):
-    """The work states' rows in sweep order, columns renumbered, self loops solved for, terminal columns dropped.
-
-    ``new_id[j]`` is the sweep position of work state ``j`` (-1 for terminal
-    states, whose value is 0; non-live states never appear in allowed rows).
-    Row ``q = s * m + u`` holds ``Q(s, u) = wcost[q] + sum_e wdat[e] * J[widx[e]]``
-    over the other work states, the self-loop probability ``d`` solved for
-    (cost and probabilities scaled by ``1 / (1 - d)``), so that a Gauss-Seidel
-    backup is exact in ``J(s)``. Disallowed rows and pure self loops (never
-    strictly better than another action) have cost ``inf`` and no entries.
-
-    ``width > 0``: ELL layout, every row padded to ``width`` entries (padding:
-    probability 0 on the row's own state), ``wptr`` is ``q * width``.
-    ``width == 0``: CSR layout. ``size`` is :func:`row_sizes`. Also returns
-    the band: the largest ``|j - s|`` over the entries (state ``s`` to state ``j``).
-    ``disc`` (or ``None``): the rows of a discounted model's SSP form (:func:`_fill_row`),
-    whose stop state is terminal: ``Q(s, u) = wcost + sum wdat J`` is then the discounted ``Q``.
-    """
-    k = work.size
-    wptr = np.zeros(k * m + 1, dtype=np.int64)
-    for q in range(k * m):
-        wptr[q + 1] = wptr[q] + (width if width > 0 else size[q])
-    nnz = wptr[k * m]
-    widx = np.empty(nnz, dtype=np.int32)  # the caller checks k < 2**31
-    wdat = np.zeros(nnz, dtype=np.float64)
-    wcost = np.full(k * m, np.inf)
-    wexit = np.zeros(k * m, dtype=np.bool_)
-    bw = 0
-    for s in range(k):
-        i = work[s]
-        for u in range(m):
-            r = i * m + u
-            q = s * m + u
-            f = wptr[q]
-            if allowed[r]:
-                wcost[q], f, wexit[q] = _fill_row(indptr, indices, data, cost, r, s, new_id, widx, wdat, f, disc)
-                if wcost[q] == np.inf:
-                    f = wptr[q]
-            for e in range(f, wptr[q + 1]):  # ELL padding
-                widx[e] = s
-                wdat[e] = 0.0
-            for e in range(wptr[q], f):
-                bw = max(bw, abs(widx[e] - s))
-    return wptr, widx, wdat, wcost, wexit, bw
-
-
+        while f < pptr[s - lo + 1]:
+            pidx[f] = s
+            pdat[f] = 0.0
+            f += 1
+    return pptr, pidx, pdat, g, width
 
 
 @nb.njit(**_OPTS)
 def _dot(acc, dat, idx, J, base, width):
-    """``acc + sum_w dat[base + w] * J[idx[base + w]]`` in two interleaved chains (half the latency of one).
+    """``acc + sum_w dat[base + w] * J[idx[base + w]]`` in the engine's two-chain order (module docstring).
 
     Inlined into the ELL kernels with a literal ``width`` (1-4, see :data:`FIXED_WIDTHS`), which the
-    compiler unrolls; the sum order is the same for every width, so all kernels agree bit for bit.
+    compiler unrolls (measured 1.7x faster sweeps than one loop with the width tested per row).
     """
     if width == 1:
         return acc + dat[base] * J[idx[base]]
@@ -296,7 +800,6 @@ def _dot(acc, dat, idx, J, base, width):
         acc += dat[base + 2] * J[idx[base + 2]]
         acc2 += dat[base + 3] * J[idx[base + 3]]
         return acc + acc2
-    # Wider rows (the kernels write this loop out inline; the same sum order).
     acc += dat[base] * J[idx[base]]
     acc2 = dat[base + 1] * J[idx[base + 1]]
     for w in range(2, width - 1, 2):
@@ -312,33 +815,30 @@ FIXED_WIDTHS = (1, 2, 3, 4)
 
 
 @nb.njit(**_OPTS)
-def _bellman_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g):
-    """:func:`bellman_sweep_ell` for a literal ``width`` of :data:`FIXED_WIDTHS` (:func:`_dot` unrolls)."""
-    k = J.size
+def _bellman_ell(sptr, widx, wdat, wcost, width, J, mu, improve_rtol, lo, hi, pidx, pdat, g):
+    """:func:`bellman_sweep_ell` for one ``width`` (a literal of :data:`FIXED_WIDTHS`: :func:`_dot` unrolls)."""
     change = 0.0
     switches = 0
-    for s in range(k):
+    for s in range(lo, hi):
         best = np.inf
-        bu = -1
+        bq = -1
         qcur = np.inf
         cur = mu[s]
-        for u in range(m):
-            q = s * m + u
-            # inf rows hold zero probabilities on the state itself: acc stays inf
+        for q in range(sptr[s], sptr[s + 1]):
             acc = _dot(wcost[q], wdat, widx, J, q * width, width)
-            if u == cur:
+            if q == cur:
                 qcur = acc
             if acc < best:
                 best = acc
-                bu = u
-        if bu != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
-            mu[s] = bu
+                bq = q
+        if bq != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
+            mu[s] = bq
             switches += 1
-            q = s * m + bu
-            g[s] = wcost[q]
+            t = s - lo
+            g[t] = wcost[bq]
             for w in range(width):
-                pidx[s * width + w] = widx[q * width + w]
-                pdat[s * width + w] = wdat[q * width + w]
+                pidx[t * width + w] = widx[bq * width + w]
+                pdat[t * width + w] = wdat[bq * width + w]
         d = abs(best - J[s])
         if d > change:
             change = d
@@ -347,167 +847,37 @@ def _bellman_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g
 
 
 @nb.njit(**_OPTS)
-def _bellman_ell_any(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g):
-    """:func:`bellman_sweep_ell` for any ``width`` (the loop written out: a call per row costs more than it)."""
-    k = J.size
-    change = 0.0
-    switches = 0
-    for s in range(k):
-        best = np.inf
-        bu = -1
-        qcur = np.inf
-        cur = mu[s]
-        for u in range(m):
-            q = s * m + u
-            c = wcost[q]
-            if c == np.inf:
-                continue
-            acc = 0.0
-            b = q * width
-            for w in range(width):
-                acc += wdat[b + w] * J[widx[b + w]]
-            acc += c
-            if u == cur:
-                qcur = acc
-            if acc < best:
-                best = acc
-                bu = u
-        if bu != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
-            mu[s] = bu
-            switches += 1
-            q = s * m + bu
-            g[s] = wcost[q]
-            for w in range(width):
-                pidx[s * width + w] = widx[q * width + w]
-                pdat[s * width + w] = wdat[q * width + w]
-        d = abs(best - J[s])
-        if d > change:
-            change = d
-        J[s] = best
-    return change, switches
-
-
-@nb.njit(**_OPTS)
-def bellman_sweep_ell(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g):
-    """One Gauss-Seidel Bellman sweep in place (ELL rows): ``J(s) = min_u Q(s, u)``.
-
-    ``mu`` switches to the minimiser only on a strict improvement (by more than
-    ``improve_rtol * (1 + |Q(s, mu(s))|)``); the policy's ELL rows ``pidx``,
-    ``pdat``, ``g`` follow. Returns (max |change|, switches).
-    """
+def bellman_sweep_ell(sptr, widx, wdat, wcost, width, J, mu, improve_rtol, lo, hi, pidx, pdat, g):
+    """:func:`bellman_sweep` on ELL work rows; the policy's ELL rows over ``lo:hi`` (``pidx``, ``pdat``,
+    ``g``, from :func:`policy_rows`) follow every switch in place."""
     if width == 1:
-        return _bellman_ell(widx, wdat, wcost, m, 1, J, mu, improve_rtol, pidx, pdat, g)
+        return _bellman_ell(sptr, widx, wdat, wcost, 1, J, mu, improve_rtol, lo, hi, pidx, pdat, g)
     if width == 2:
-        return _bellman_ell(widx, wdat, wcost, m, 2, J, mu, improve_rtol, pidx, pdat, g)
+        return _bellman_ell(sptr, widx, wdat, wcost, 2, J, mu, improve_rtol, lo, hi, pidx, pdat, g)
     if width == 3:
-        return _bellman_ell(widx, wdat, wcost, m, 3, J, mu, improve_rtol, pidx, pdat, g)
+        return _bellman_ell(sptr, widx, wdat, wcost, 3, J, mu, improve_rtol, lo, hi, pidx, pdat, g)
     if width == 4:
-        return _bellman_ell(widx, wdat, wcost, m, 4, J, mu, improve_rtol, pidx, pdat, g)
-    return _bellman_ell_any(widx, wdat, wcost, m, width, J, mu, improve_rtol, pidx, pdat, g)
+        return _bellman_ell(sptr, widx, wdat, wcost, 4, J, mu, improve_rtol, lo, hi, pidx, pdat, g)
+    return _bellman_ell(sptr, widx, wdat, wcost, width, J, mu, improve_rtol, lo, hi, pidx, pdat, g)
 
 
 @nb.njit(**_OPTS)
-def bellman_sweep_csr(wptr, widx, wdat, wcost, m, J, mu, improve_rtol):
-    """:func:`bellman_sweep_ell` on CSR rows."""
-    k = J.size
-    change = 0.0
-    switches = 0
-    for s in range(k):
-        best = np.inf
-        bu = -1
-        qcur = np.inf
-        cur = mu[s]
-        for u in range(m):
-            q = s * m + u
-            c = wcost[q]
-            if c == np.inf:
-                continue
-            acc = 0.0
-            for e in range(wptr[q], wptr[q + 1]):
-                acc += wdat[e] * J[widx[e]]
-            acc += c
-            if u == cur:
-                qcur = acc
-            if acc < best:
-                best = acc
-                bu = u
-        if bu != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
-            mu[s] = bu
-            switches += 1
-        d = abs(best - J[s])
-        if d > change:
-            change = d
-        J[s] = best
-    return change, switches
-
-
-@nb.njit(**_OPTS)
-def bellman_check(wptr, widx, wdat, wcost, m, J, mu):
-    """Jacobi pass (no update): max over states of ``|min_u Q - J|`` and of ``|Q(s, mu(s)) - J|``."""
-    k = J.size
-    res = 0.0
-    res_mu = 0.0
-    for s in range(k):
-        best = np.inf
-        for u in range(m):
-            q = s * m + u
-            c = wcost[q]
-            if c == np.inf:
-                continue
-            acc = 0.0
-            for e in range(wptr[q], wptr[q + 1]):
-                acc += wdat[e] * J[widx[e]]
-            acc += c
-            if acc < best:
-                best = acc
-            if u == mu[s]:
-                d = abs(acc - J[s])
-                if d > res_mu:
-                    res_mu = d
-        d = abs(best - J[s])
-        if d > res:
-            res = d
-    return res, res_mu
-
-
-@nb.njit(**_OPTS)
-def policy_rows(wptr, widx, wdat, wcost, m, mu):
-    """Rows of the policy (one per work state): ``J = g + sum_e pdat[e] * J[pidx[e]]``; ELL if ``width > 0``."""
-    k = mu.size
-    pptr = np.zeros(k + 1, dtype=np.int64)
-    for s in range(k):
-        q = s * m + mu[s]
-        pptr[s + 1] = pptr[s] + (wptr[q + 1] - wptr[q])
-    pidx = np.empty(pptr[k], dtype=widx.dtype)
-    pdat = np.empty(pptr[k], dtype=np.float64)
-    g = np.empty(k, dtype=np.float64)
-    for s in range(k):
-        q = s * m + mu[s]
-        g[s] = wcost[q]
-        f = pptr[s]
-        for e in range(wptr[q], wptr[q + 1]):
-            pidx[f] = widx[e]
-            pdat[f] = wdat[e]
-            f += 1
-    return pptr, pidx, pdat, g
-
-
-@nb.njit(**_OPTS)
-def _policy_block(pidx, pdat, g, width, J, lo, hi, c, omega):
-    """One SOR pass (``omega = 1``: Gauss-Seidel) of ``J = g + P_mu J`` over states ``lo:hi``; returns max |change|.
-
-    ``width`` is a literal of :data:`FIXED_WIDTHS` (:func:`_dot` unrolls).
-    """
+def _policy_block(pidx, pdat, g, width, J, lo, a, z, c, omega):
+    """One SOR pass (``omega = 1``: Gauss-Seidel) of ``J = g + P_mu J`` over the ELL policy rows ``a:z`` (state
+    ``lo + a`` ...); returns the max |change| and ``c``, whichever is larger. ``width`` a literal of
+    :data:`FIXED_WIDTHS` (:func:`_dot` unrolls) or any wider one."""
     if omega == 1.0:
-        for s in range(lo, hi):
-            acc = _dot(g[s], pdat, pidx, J, s * width, width)
+        for t in range(a, z):
+            acc = _dot(g[t], pdat, pidx, J, t * width, width)
+            s = lo + t
             d = abs(acc - J[s])
             J[s] = acc
             if d > c:
                 c = d
         return c
-    for s in range(lo, hi):
-        acc = _dot(g[s], pdat, pidx, J, s * width, width)
+    for t in range(a, z):
+        acc = _dot(g[t], pdat, pidx, J, t * width, width)
+        s = lo + t
         d = omega * (acc - J[s])
         J[s] += d
         d = abs(d)
@@ -517,180 +887,154 @@ def _policy_block(pidx, pdat, g, width, J, lo, hi, c, omega):
 
 
 @nb.njit(**_OPTS)
-def _policy_sweeps(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth):
-    """``depth`` sweeps pipelined over blocks of ``block`` states (``block >= J.size``: plain sweeps).
-
-    ``width`` is a literal of :data:`FIXED_WIDTHS`; :func:`_policy_sweeps_any` otherwise.
-    """
-    k = J.size
-    nblocks = (k + block - 1) // block
-    done = 0
-    last = np.inf
-    ch = np.zeros(depth)
-    while done < n_sweeps:
-        d_t = min(depth, n_sweeps - done)
-        for t in range(d_t):
-            ch[t] = 0.0
-        for step in range(nblocks + d_t - 1):
-            for t in range(d_t):
-                b = step - t
-                if b < 0 or b >= nblocks:
-                    continue
-                lo = b * block
-                ch[t] = _policy_block(pidx, pdat, g, width, J, lo, min(k, lo + block), ch[t], omega)
-        done += d_t
-        last = ch[d_t - 1]
-        stop = False
-        for t in range(d_t):
-            if ch[t] <= tol:
-                stop = True
-        if stop:
-            break
-    return done, last
-
-
-@nb.njit(**_OPTS)
-def _policy_sweeps_any(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth):
-    """:func:`_policy_sweeps` for any ``width``, the loops written out (calls per row or block cost ~20 %)."""
-    k = J.size
-    nblocks = (k + block - 1) // block
-    done = 0
-    last = np.inf
-    ch = np.zeros(depth)
-    while done < n_sweeps:
-        d_t = min(depth, n_sweeps - done)
-        for t in range(d_t):
-            ch[t] = 0.0
-        for step in range(nblocks + d_t - 1):
-            for t in range(d_t):
-                b = step - t
-                if b < 0 or b >= nblocks:
-                    continue
-                lo = b * block
-                hi = min(k, lo + block)
-                c = ch[t]
-                for s in range(lo, hi):
-                    base = s * width
-                    acc = g[s]
-                    acc2 = 0.0  # two chains: the sum order of _dot
-                    for w in range(0, width - 1, 2):
-                        acc += pdat[base + w] * J[pidx[base + w]]
-                        acc2 += pdat[base + w + 1] * J[pidx[base + w + 1]]
-                    if width % 2:
-                        acc += pdat[base + width - 1] * J[pidx[base + width - 1]]
-                    acc += acc2
-                    d = omega * (acc - J[s])
-                    J[s] += d
-                    d = abs(d)
-                    if d > c:
-                        c = d
-                ch[t] = c
-        done += d_t
-        last = ch[d_t - 1]
-        stop = False
-        for t in range(d_t):
-            if ch[t] <= tol:
-                stop = True
-        if stop:
-            break
-    return done, last
-
-
-@nb.njit(**_OPTS)
-def _policy_sweeps_width(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth):
-    if width == 1:
-        return _policy_sweeps(pidx, pdat, g, 1, J, n_sweeps, tol, omega, block, depth)
-    if width == 2:
-        return _policy_sweeps(pidx, pdat, g, 2, J, n_sweeps, tol, omega, block, depth)
-    if width == 3:
-        return _policy_sweeps(pidx, pdat, g, 3, J, n_sweeps, tol, omega, block, depth)
-    if width == 4:
-        return _policy_sweeps(pidx, pdat, g, 4, J, n_sweeps, tol, omega, block, depth)
-    return _policy_sweeps_any(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth)
-
-
-@nb.njit(**_OPTS)
-def policy_sweeps_ell(pidx, pdat, g, width, J, n_sweeps, tol, omega):
-    """Up to ``n_sweeps`` SOR sweeps (``omega = 1``: Gauss-Seidel) of ``J = g + P_mu J`` in place (ELL rows).
-
-    Stops after a sweep whose max change is <= ``tol``. Returns (sweeps, last max change).
-    """
-    return _policy_sweeps_width(pidx, pdat, g, width, J, n_sweeps, tol, omega, max(J.size, 1), 1)
-
-
-@nb.njit(**_OPTS)
-def policy_sweeps_csr(pptr, pidx, pdat, g, J, n_sweeps, tol, omega):
-    """:func:`policy_sweeps_ell` on CSR rows."""
-    k = J.size
-    change = np.inf
-    done = 0
-    while done < n_sweeps:
-        change = 0.0
-        for s in range(k):
-            acc = 0.0
-            for e in range(pptr[s], pptr[s + 1]):
-                acc += pdat[e] * J[pidx[e]]
-            acc += g[s]
+def _csr_block(pptr, pidx, pdat, g, J, lo, a, z, c, omega):
+    """:func:`_policy_block` on CSR policy rows (the engine's two-chain sum order)."""
+    for t in range(a, z):
+        acc = g[t]
+        acc2 = 0.0
+        e = pptr[t]
+        end = pptr[t + 1]
+        while e + 1 < end:
+            acc += pdat[e] * J[pidx[e]]
+            acc2 += pdat[e + 1] * J[pidx[e + 1]]
+            e += 2
+        if e < end:
+            acc += pdat[e] * J[pidx[e]]
+        acc += acc2
+        s = lo + t
+        if omega == 1.0:
+            d = abs(acc - J[s])
+            J[s] = acc
+        else:
             d = omega * (acc - J[s])
             J[s] += d
             d = abs(d)
-            if d > change:
-                change = d
-        done += 1
-        if change <= tol:
-            break
-    return done, change
+        if d > c:
+            c = d
+    return c
 
 
 @nb.njit(**_OPTS)
-def policy_residual(pptr, pidx, pdat, g, J):
-    """``max_s |g(s) + sum_e pdat[e] J[pidx[e]] - J(s)|`` (a Jacobi pass, no update), ``min g`` and ``max g``."""
+def _sweeps(pptr, pidx, pdat, g, width, J, lo, n_sweeps, tol, omega, block, depth):
+    """:func:`policy_sweeps` for one ``width`` (0: CSR rows)."""
+    k = g.size
+    if block >= k or block < 1:
+        block = max(k, 1)
+        depth = 1
+    nblocks = (k + block - 1) // block
+    done = 0
+    last = np.inf
+    ch = np.zeros(depth)
+    while done < n_sweeps:
+        d_t = min(depth, n_sweeps - done)
+        for t in range(d_t):
+            ch[t] = 0.0
+        for step in range(nblocks + d_t - 1):
+            for t in range(d_t):
+                b = step - t
+                if b < 0 or b >= nblocks:
+                    continue
+                a = b * block
+                z = min(k, a + block)
+                if width > 0:
+                    ch[t] = _policy_block(pidx, pdat, g, width, J, lo, a, z, ch[t], omega)
+                else:
+                    ch[t] = _csr_block(pptr, pidx, pdat, g, J, lo, a, z, ch[t], omega)
+        done += d_t
+        last = ch[d_t - 1]
+        stop = False
+        for t in range(d_t):
+            if ch[t] <= tol:
+                stop = True
+        if stop:
+            break
+    return done, last
+
+
+@nb.njit(**_OPTS)
+def policy_sweeps(pptr, pidx, pdat, g, width, J, lo, n_sweeps, tol, omega, block, depth):
+    """Up to ``n_sweeps`` SOR sweeps of ``J = g + P_mu J`` over states ``lo:lo + g.size``, pipelined.
+
+    ``depth`` sweeps run together over blocks of ``block`` states, sweep ``t + 1`` one block
+    behind sweep ``t``; with ``block`` greater than the band (:func:`work_rows`), every update
+    reads exactly the values a plain Gauss-Seidel sweep would read, so the result is the same, but
+    the rows are read from memory once per ``depth`` sweeps (``block < 1``: plain sweeps). Stops
+    after the group of sweeps in which a sweep's change was <= ``tol``. Returns (sweeps, last
+    max change).
+    """
+    if width == 1:
+        return _sweeps(pptr, pidx, pdat, g, 1, J, lo, n_sweeps, tol, omega, block, depth)
+    if width == 2:
+        return _sweeps(pptr, pidx, pdat, g, 2, J, lo, n_sweeps, tol, omega, block, depth)
+    if width == 3:
+        return _sweeps(pptr, pidx, pdat, g, 3, J, lo, n_sweeps, tol, omega, block, depth)
+    if width == 4:
+        return _sweeps(pptr, pidx, pdat, g, 4, J, lo, n_sweeps, tol, omega, block, depth)
+    return _sweeps(pptr, pidx, pdat, g, width, J, lo, n_sweeps, tol, omega, block, depth)
+
+
+@nb.njit(**_OPTS)
+def policy_row_residual(wptr, widx, wdat, wcost, mu, J):
+    """``max_s |Q(s, mu(s)) - J(s)|`` (a Jacobi pass on the work rows, no update), ``min g``, ``max g`` and the
+    widest policy row (``g`` the policy's costs)."""
     res = 0.0
     g_min = np.inf
     g_max = -np.inf
+    width = 0
     for s in range(J.size):
-        acc = 0.0
-        for e in range(pptr[s], pptr[s + 1]):
-            acc += pdat[e] * J[pidx[e]]
-        d = abs(acc + g[s] - J[s])
+        q = mu[s]
+        acc = wcost[q]
+        acc2 = 0.0
+        e = wptr[q]
+        end = wptr[q + 1]
+        while e + 1 < end:
+            acc += wdat[e] * J[widx[e]]
+            acc2 += wdat[e + 1] * J[widx[e + 1]]
+            e += 2
+        if e < end:
+            acc += wdat[e] * J[widx[e]]
+        acc += acc2
+        d = abs(acc - J[s])
         if d > res:
             res = d
-        g_min = min(g_min, g[s])
-        g_max = max(g_max, g[s])
-    return res, g_min, g_max
+        g_min = min(g_min, wcost[q])
+        g_max = max(g_max, wcost[q])
+        width = max(width, wptr[q + 1] - wptr[q])
+    return res, g_min, g_max, width
 
 
 @nb.njit(**_OPTS)
-def policy_is_proper(pptr, pidx, pdat, g, wexit, m, mu):
-    """Whether every work state reaches the terminal set almost surely under ``mu``.
+def policy_is_proper(wptr, widx, wdat, wcost, wexit, mu):
+    """Whether every work state reaches the terminal set almost surely under ``mu`` (work rows).
 
-    The policy stays in the live set, so it is proper iff every work state has
-    a positive-probability path into the terminal set: backward search from
-    the rows that enter it (``wexit``).
+    The policy stays in the live set, so it is proper iff every work state has a
+    positive-probability path into the terminal set: backward search from the rows that enter it.
     """
-    k = g.size
+    k = mu.size
     cnt = np.zeros(k + 1, dtype=np.int64)
     for s in range(k):
-        for e in range(pptr[s], pptr[s + 1]):
-            if pdat[e] > 0.0:
-                cnt[pidx[e] + 1] += 1
+        q = mu[s]
+        if q < 0 or wcost[q] == np.inf:
+            return False
+        for e in range(wptr[q], wptr[q + 1]):
+            if wdat[e] > 0.0:
+                cnt[widx[e] + 1] += 1
     for j in range(k):
         cnt[j + 1] += cnt[j]
     fill = cnt[:-1].copy()
     src = np.empty(cnt[k], dtype=np.int64)
     for s in range(k):
-        for e in range(pptr[s], pptr[s + 1]):
-            if pdat[e] > 0.0:
-                j = pidx[e]
+        q = mu[s]
+        for e in range(wptr[q], wptr[q + 1]):
+            if wdat[e] > 0.0:
+                j = widx[e]
                 src[fill[j]] = s
                 fill[j] += 1
     seen = np.zeros(k, dtype=np.bool_)
     queue = np.empty(k, dtype=np.int64)
     n = 0
     for s in range(k):
-        if g[s] == np.inf:
-            return False
-        if wexit[s * m + mu[s]]:
+        if wexit[mu[s]]:
             seen[s] = True
             queue[n] = s
             n += 1
@@ -708,48 +1052,199 @@ def policy_is_proper(pptr, pidx, pdat, g, wexit, m, mu):
 
 
 @nb.njit(**_OPTS)
-def bound_checks(wptr, widx, wdat, wcost, m, L, U, mu):
+def bound_checks(sptr, wptr, widx, wdat, wcost, L, U, mu):
     """``min_s ((T L)(s) - L(s))`` and ``max_s ((T_mu U)(s) - U(s))``: the bounds hold when >= 0 and <= 0."""
-    k = L.size
     low = np.inf
     up = -np.inf
-    for s in range(k):
+    for s in range(L.size):
         best = np.inf
-        for u in range(m):
-            q = s * m + u
-            c = wcost[q]
-            if c == np.inf:
-                continue
-            acc = 0.0
-            for e in range(wptr[q], wptr[q + 1]):
+        for q in range(sptr[s], sptr[s + 1]):
+            acc = wcost[q]
+            acc2 = 0.0
+            e = wptr[q]
+            end = wptr[q + 1]
+            while e + 1 < end:
                 acc += wdat[e] * L[widx[e]]
-            acc += c
+                acc2 += wdat[e + 1] * L[widx[e + 1]]
+                e += 2
+            if e < end:
+                acc += wdat[e] * L[widx[e]]
+            acc += acc2
             if acc < best:
                 best = acc
         if best - L[s] < low:
             low = best - L[s]
-        q = s * m + mu[s]
-        acc = 0.0
-        for e in range(wptr[q], wptr[q + 1]):
+        acc = wcost[mu[s]]
+        acc2 = 0.0
+        e = wptr[mu[s]]
+        end = wptr[mu[s] + 1]
+        while e + 1 < end:
             acc += wdat[e] * U[widx[e]]
-        acc += wcost[q]
+            acc2 += wdat[e + 1] * U[widx[e + 1]]
+            e += 2
+        if e < end:
+            acc += wdat[e] * U[widx[e]]
+        acc += acc2
         if acc - U[s] > up:
             up = acc - U[s]
     return low, up
 
 
 @nb.njit(**_OPTS)
-def policy_sweeps_ell_blocked(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth):
-    """:func:`policy_sweeps_ell` with ``depth`` sweeps pipelined over blocks of ``block`` states.
+def q_and_residual(gptr, cptr, cidx, cdat, ccost, cact, terminal, m, J, Q, qmin, disc, tie_rtol, policy, tied):
+    """``Q`` as ``q_from_J`` computes it (``inf`` at disabled actions), ``qmin = min_u Q``, the Bellman residual
+    over the finite non-terminal states, and ``policy`` = the lowest-index action of each such state within
+    ``tie_rtol * (1 + min Q)`` of the minimum (-1 elsewhere; see :func:`progress_policy` for the zero-cost
+    rule); ``tied[q]`` says whether row ``q`` is within that band at such a state.
 
-    Sweep ``t + 1`` runs one block behind sweep ``t``; with ``block`` greater
-    than the band (returned by :func:`work_rows`), every update reads exactly
-    the values a plain Gauss-Seidel sweep would read, so the result is the
-    same, but the rows are read from memory once per ``depth`` sweeps instead
-    of once per sweep. Stops after the group of sweeps in which a sweep's
-    change was <= ``tol``.
+    Rows of the grouped matrix (:func:`compact_rows`). The same float operations as
+    :func:`~models.solvers._core.q_from_J` on :func:`~models.solvers._core.masked_cost`: a
+    deterministic model's ``J[successor]`` itself, else scipy's CSR matvec (a sum from 0 in row
+    order), then ``* d``, then ``+ cost``; a disabled action (an empty row, not grouped) reads
+    ``0 + inf``. Returns ``(residual, top, n_term)``: the largest finite ``qmin`` of a non-terminal
+    state and the number of terminal states.
     """
-    return _policy_sweeps_width(pidx, pdat, g, width, J, n_sweeps, tol, omega, block, depth)
+    n = terminal.size
+    nq = cptr.size - 1
+    discounted = disc.size > 0
+    ident = cact.size == 0
+    det = ident and cptr[nq] == nq
+    if det:
+        for q in range(nq):
+            if cptr[q + 1] - cptr[q] != 1:
+                det = False
+                break
+    res = 0.0
+    top = 0.0
+    n_term = 0
+    onep = 1.0 + tie_rtol
+    for i in range(n):
+        policy[i] = -1
+        for q in range(gptr[i], gptr[i + 1]):
+            tied[q] = False
+        if terminal[i]:
+            for u in range(m):
+                Q[i, u] = 0.0
+            qmin[i] = 0.0
+            n_term += 1
+            continue
+        if not ident:
+            for u in range(m):
+                Q[i, u] = np.inf
+        q_i = np.inf
+        for q in range(gptr[i], gptr[i + 1]):
+            if det:
+                v = J[cidx[cptr[q]]]
+            else:
+                v = 0.0
+                for e in range(cptr[q], cptr[q + 1]):
+                    v += cdat[e] * J[cidx[e]]
+            if discounted:
+                v *= disc[q]
+            v += ccost[q]
+            Q[i, q - gptr[i] if ident else cact[q]] = v
+            if v < q_i:
+                q_i = v
+        qmin[i] = q_i
+        if np.isfinite(J[i]) and np.isfinite(q_i):
+            d = abs(q_i - J[i])
+            if d > res:
+                res = d
+            if q_i > top:
+                top = q_i
+            thr = q_i * onep
+            thr += tie_rtol
+            for q in range(gptr[i], gptr[i + 1]):
+                u = q - gptr[i] if ident else cact[q]
+                if Q[i, u] <= thr:
+                    tied[q] = True
+                    if policy[i] < 0:
+                        policy[i] = u
+        elif np.isfinite(J[i]):
+            res = np.inf
+    return res, top, n_term
+
+
+@nb.njit(**_OPTS)
+def cheap_rows(ccost, tol_max):
+    """How many rows (enabled actions) cost at most ``tol_max`` (the tie rule's zero-cost test)."""
+    c = 0
+    for q in range(ccost.size):
+        if ccost[q] <= tol_max:
+            c += 1
+    return c
+
+
+@nb.njit(**_OPTS)
+def greedy(gptr, cptr, cidx, cdat, ccost, cact, qstate, terminal, m, J, Q, qmin, disc, tie_rtol, rptr, rrow,
+           policy, leave):
+    """``Q``, ``qmin`` and ``policy`` = the greedy policy of ``J`` with ``greedy_policy_from_q``'s tie rule; returns
+    the Bellman residual (:func:`q_and_residual`).
+
+    Ties: the lowest action index among the actions whose ``Q`` is within ``tie_rtol * (1 + min Q)``
+    of the minimum; when some non-terminal action costs no more than that tolerance (zero-cost
+    cycles possible), the rule of :func:`progress_policy`. ``rptr``, ``rrow``
+    (:func:`reverse_entries`) are read only then.
+    """
+    tied = np.empty(ccost.size, dtype=np.bool_)
+    res, top, n_term = q_and_residual(gptr, cptr, cidx, cdat, ccost, cact, terminal, m, J, Q, qmin, disc, tie_rtol,
+                                      policy, tied)
+    if cheap_rows(ccost, tie_rtol * (1.0 + top)) > m * n_term:
+        progress_policy(gptr, cptr, cidx, cact, qstate, terminal, m, tied, rptr, rrow, policy, leave)
+    return res
+
+
+@nb.njit(**_OPTS)
+def progress_policy(gptr, cptr, cidx, cact, qstate, terminal, m, tied, rptr, rrow, policy, leave):
+    """The zero-cost branch of the tie rule: per state the lowest-index tied action that moves with positive
+    probability closer to the terminal set, in hops over tied rows (``tied``, :func:`q_and_residual`), else the
+    lowest tied index (already in ``policy``). ``leave`` (rows, length 0 if none): rows that also enter the stop
+    state of a discounted model (hop 0)."""
+    n = terminal.size
+    ident = cact.size == 0
+    hop = np.full(n, n + 1, dtype=np.int64)  # unreached: n + 1, like inf
+    queue = np.empty(n, dtype=np.int64)
+    k = 0
+    for i in range(n):
+        if terminal[i]:
+            hop[i] = 0
+            queue[k] = i
+            k += 1
+    if leave.size:  # the stop state is at hop 0: its tied predecessors at hop 1
+        for i in range(n):
+            for q in range(gptr[i], gptr[i + 1]):
+                if tied[q] and leave[q]:
+                    hop[i] = 1
+                    queue[k] = i
+                    k += 1
+                    break
+    head = 0
+    while head < k:
+        j = queue[head]
+        head += 1
+        for e in range(rptr[j], rptr[j + 1]):
+            q = rrow[e]
+            if tied[q]:
+                i = q // m if ident else qstate[q]
+                if hop[i] == n + 1:
+                    hop[i] = hop[j] + 1
+                    queue[k] = i
+                    k += 1
+    for i in range(n):
+        if policy[i] < 0:  # terminal, or no finite Q
+            continue
+        for q in range(gptr[i], gptr[i + 1]):
+            if not tied[q]:
+                continue
+            progress = leave.size > 0 and leave[q]
+            if not progress:
+                for e in range(cptr[q], cptr[q + 1]):
+                    if hop[cidx[e]] < hop[i]:
+                        progress = True
+                        break
+            if progress:
+                policy[i] = q - gptr[i] if ident else cact[q]
+                break
 
 
 @nb.njit(**_OPTS)

@@ -1,33 +1,42 @@
-r"""Modified policy iteration on renumbered, compiled Gauss-Seidel sweeps: the engine's stochastic default.
+r"""Modified policy iteration, component by component, on compiled Gauss-Seidel sweeps: the large-model default.
 
 Steps (all on whole arrays, the loops in :mod:`models.solvers._ssp_kernels`):
 
 1. **Properness by graph search** (Storm's ``Prob1E``): the live states (the
    terminal set is reached almost surely under some policy) and their allowed
    actions (every successor live). Other states get ``J = inf`` exactly.
-2. **Renumbering**: the live non-terminal states in breadth-first order from
-   the terminal set over allowed actions (hop distance), their rows copied once
-   into that order (ELL layout when the rows have similar lengths), self loops
-   solved for, so that every sweep reads memory sequentially and mostly reads
-   values already updated in the same sweep.
-3. **Start**: ``J = 1.5 * mean cost * hops`` (meant to lie above ``J*``: greedy
+2. **Components**: the strongly connected components of the live non-terminal
+   states over the allowed actions (Tarjan), in topological order, downstream
+   first (``decompose=True``, the default). Within a component, the states run
+   in breadth-first order from the terminal set (hop distance).
+3. **Renumbering**: the allowed rows of the work states copied once into that
+   order (only the enabled actions: a PRISM import's many disabled ones cost
+   nothing), self loops solved for, so that every sweep reads memory
+   sequentially and mostly reads values already updated in the same sweep.
+4. **Start**: ``J = 1.5 * mean cost * hops`` (meant to lie above ``J*``: greedy
    policies of an underestimate walk into what they underestimate) and a proper
    policy (per state the action most likely to move one hop closer, per unit cost).
    A discounted model counts the hops discounted, ``(1 - b^hops) / (1 - b)`` with
    ``b`` its largest factor below 1.
-4. **Rounds**: one Gauss-Seidel Bellman sweep (the improvement: a state switches
-   action only on a strict improvement), then ``eval_sweeps`` Gauss-Seidel sweeps
-   of the current policy's linear system (a quarter of the work of a Bellman
-   sweep with four actions), pipelined so that the rows stream from memory once
-   per 8 sweeps. Rows of up to 4 entries (ELL layout) have their own compiled
-   copy of each sweep with the row length fixed, which the compiler unrolls.
-5. **Exact end**: when a Bellman sweep switches no action and changes ``J`` by
-   at most ``1e3 * tol``, the policy's system
-   is swept (over-relaxed) to machine precision -- the change of a sweep within
-   a few ulps of ``max J`` -- and ``Q`` computed on the model itself must
-   confirm the Bellman residual is below ``tol``, else the rounds go on. The
-   final policy is proper when its own residual is below its smallest cost
-   (see ``_proper_by_residual``), else graph search decides.
+5. **One component at a time**, downstream first, so that every value a
+   component reads outside itself is final: a single state (no cycle through it)
+   takes one exact backup; a component of up to :data:`SMALL_COMPONENT` states is
+   solved in one compiled call; a larger one by rounds of one Gauss-Seidel
+   Bellman sweep (the improvement: a state switches action only on a strict
+   improvement) and ``eval_sweeps`` Gauss-Seidel sweeps of the current policy's
+   linear system, pipelined so that the rows stream from memory once per 8 sweeps.
+   When the measured contraction of those sweeps predicts more than
+   :data:`LU_SWEEPS` sweeps to machine precision (a slowly mixing component, e.g.
+   a random walk over a long counter), the component is solved by Howard's policy
+   iteration with exact evaluations instead (SuperLU on the component's policy
+   system, ``linear="auto"``).
+6. **Exact end** per component: when a Bellman sweep switches no action and
+   changes ``J`` by at most ``1e3 * tol``, the policy's system is swept
+   (over-relaxed) to machine precision -- the change of a sweep within a few ulps
+   of ``max J`` -- and the component's Bellman residual must be below ``tol``,
+   else its rounds go on. Then ``Q`` computed on the model itself gives the
+   residual that is reported; the final policy is proper when its own residual is
+   below its smallest cost (see ``_proper_by_residual``), else graph search decides.
 
 Should the policy end up improper (possible only with zero-cost cycles), the
 exact :func:`~models.solvers.policy_iteration` answers instead.
@@ -41,34 +50,49 @@ steps would dominate).
 
 from __future__ import annotations
 
+import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
 
 from models.errors import ModelError
-from models.solvers._core import (
-    TIE_RTOL,
-    _column_min,
-    discount_rows,
-    greedy_policy_from_q,
-    masked_cost,
-    positive_P,
-    q_from_J,
-)
+from models.solvers._core import TIE_RTOL, discount_rows, positive_P
 from models.solvers.pi import policy_iteration
 from models.solvers.result import SolveResult, SolveStats
 from models.transition import TransitionModel
 
-__all__ = ["ModifiedPolicyIterationOptions", "modified_policy_iteration"]
+__all__ = ["ModifiedPolicyIterationOptions", "modified_policy_iteration", "LINEAR_SOLVES", "SMALL_COMPONENT",
+           "LU_SWEEPS", "ZERO_COST", "COMPONENT_MODES", "LU_MAX_STATES"]
 
 _EPS = np.finfo(float).eps
 #: Evaluation sweeps per pass over memory (measured at 1e6 states: 8-16 about 1.4x faster than plain sweeps).
 _PIPELINE_DEPTH = 8
+#: ELL work rows (fixed-width sweeps) unless padding costs more than this times the entries plus one per row.
+_ELL_SLACK = 1.5
 #: Start ``J = _START_FACTOR * mean positive cost * hops to the terminal set``.
 _START_FACTOR = 1.5
 #: The exact end starts after a Bellman sweep without switches that changed ``J`` by at most this times ``tol``.
 _FINAL_CHANGE = 1e3
+#: Components of at most this many states are solved inside one compiled call (no Python per component).
+SMALL_COMPONENT = 1024
+#: Sweep budget of such a component (rounds and evaluation sweeps) before the general loop takes it over.
+_SMALL_SWEEPS = 400
+#: A component whose measured contraction predicts more sweeps than this to machine precision is solved by
+#: policy iteration with exact (SuperLU) evaluations (``linear="auto"``).
+LU_SWEEPS = 3000
+#: Rows at most this cheap may take part in the zero-cost tie rule: the reverse graph is kept for it.
+ZERO_COST = 1e-6
+#: When the strongly connected components are solved one by one (``ModifiedPolicyIterationOptions.components``).
+COMPONENT_MODES = ("auto", "always", "never")
+#: Components up to this many states may be solved by SuperLU (its fill grows faster than the component).
+LU_MAX_STATES = 500_000
+#: How the policy's linear system of a large component is solved (``ModifiedPolicyIterationOptions.linear``).
+LINEAR_SOLVES = ("auto", "sweeps", "lu")
+#: An undiscounted model's ``disc`` / ``leave`` (one compiled specialisation of each kernel for both kinds).
+_NO_FLOAT, _NO_BOOL, _NO_INT = np.empty(0), np.empty(0, dtype=np.bool_), np.empty(0, dtype=np.int32)
 
 
 @dataclass(frozen=True)
@@ -87,7 +111,7 @@ class ModifiedPolicyIterationOptions:
         Largest accepted Bellman residual ``max |TJ - J|`` at the end (default 1e-9;
         the machine-precision end usually gives about ``1e-13 * max J``).
     max_rounds : int
-        Cap on Bellman sweeps (default 100000); hitting it gives ``converged=False``.
+        Cap on the Bellman sweeps of one component (default 100000); hitting it gives ``converged=False``.
     improve_rtol : float
         A state switches action only if its best ``Q`` beats the current one by
         more than ``improve_rtol * (1 + |Q|)`` (default 1e-11).
@@ -102,6 +126,17 @@ class ModifiedPolicyIterationOptions:
         ``J - r / (1 - beta) <= J* <= J + r_mu / (1 - beta)`` (``beta <= max d``, ``r`` and
         ``r_mu`` the residuals of ``T`` and ``T_mu``; see ``_contraction_bounds``), and
         every state keeps the tighter of the two bounds.
+    components : {"auto", "always", "never"}
+        Solve the strongly connected components one at a time, downstream first:
+        ``"auto"`` (default) only once the sweeps over all live states in one block
+        measure a slowly mixing model (see ``linear``), where each component then gets
+        its own method; ``"always"`` from the start; ``"never"``: one block (the same ``J``
+        to the tolerance either way).
+    linear : {"auto", "sweeps", "lu"}
+        How a large component's policy system is solved: Gauss-Seidel sweeps, switching
+        to exact SuperLU evaluations (Howard's policy iteration on the component) when
+        the sweeps' measured contraction predicts more than :data:`LU_SWEEPS` sweeps
+        (``"auto"``, default); always sweeps; always SuperLU.
     """
 
     eval_sweeps: int = 16
@@ -111,6 +146,8 @@ class ModifiedPolicyIterationOptions:
     improve_rtol: float = 1e-11
     tie_rtol: float = TIE_RTOL
     sound: bool = False
+    components: str = "auto"
+    linear: str = "auto"
 
     def __post_init__(self) -> None:
         if int(self.eval_sweeps) < 0:
@@ -125,109 +162,247 @@ class ModifiedPolicyIterationOptions:
             raise ModelError(f"improve_rtol must be >= 0, got {self.improve_rtol!r}")
         if not (self.tie_rtol >= 0):
             raise ModelError(f"tie_rtol must be >= 0, got {self.tie_rtol!r}")
+        if self.components not in COMPONENT_MODES:
+            raise ModelError(f"components must be one of {COMPONENT_MODES}, got {self.components!r}")
+        if self.linear not in LINEAR_SOLVES:
+            raise ModelError(f"linear must be one of {LINEAR_SOLVES}, got {self.linear!r}")
 
 
-class _Rows:
-    """The work rows in one layout, with the sweep kernels bound to it."""
+class _Grouped:
+    """The model's rows grouped by state (:func:`~models.solvers._ssp_kernels.compact_rows`): only the enabled
+    actions of a model with disabled ones (a PRISM import's 17 actions of which two or three are enabled), the
+    identity grouping of one without (no copy). ``cost``, ``disc`` and ``leave`` are per grouped row."""
 
-    def __init__(self, K, P, cost, m, allowed, new_id, work, disc):
-        size = K.row_sizes(P.indptr, P.indices, m, allowed, new_id, work)
-        width, total = (int(size.max()), int(size.sum())) if size.size else (0, 0)
-        # ELL (fixed trip counts: no mispredicted loop exits) unless padding would cost much memory.
-        self.width = int(width) if work.size and width > 0 and width * work.size * m <= 1.5 * total + work.size * m else 0
-        self.K, self.m = K, m
-        self.wptr, self.widx, self.wdat, self.wcost, self.wexit, band = K.work_rows(
-            P.indptr, P.indices, P.data, cost, m, allowed, new_id, work, self.width, size, disc)
+    def __init__(self, K, model: TransitionModel, P) -> None:
+        n, m = model.n_states, model.n_actions
+        cost = np.ascontiguousarray(model.cost, dtype=np.float64).reshape(-1)
+        disc = discount_rows(model)  # None: undiscounted; else the rows of the SSP form (as_ssp)
+        if model.all_enabled:  # every row non-empty: the identity grouping
+            self.gptr = np.arange(n + 1, dtype=np.int64) * m
+            self.cptr = P.indptr.astype(np.int32, copy=False)
+            self.cact = self.qstate = _NO_INT
+            self.cost = cost
+            self.disc = _NO_FLOAT if disc is None else disc
+        else:
+            self.gptr, self.cptr, self.cact, self.qstate, grow = K.compact_rows(P.indptr, n, m)
+            self.cost = cost[grow]
+            self.disc = _NO_FLOAT if disc is None else disc[grow]
+        self.leave = _NO_BOOL if self.disc.size == 0 else self.disc < 1.0
+
+    def state_of_rows(self, m: int) -> np.ndarray:
+        """The state of every grouped row."""
+        if self.qstate.size or self.cost.size == 0:
+            return self.qstate
+        return np.arange(self.cost.size) // m
+
+
+class _Work:
+    """The work rows (:func:`~models.solvers._ssp_kernels.work_rows`), with the sweep kernels bound to them."""
+
+    def __init__(self, K, rows: tuple) -> None:
+        self.K = K
+        self.sptr, self.wact, self.wptr, self.widx, self.wdat, self.wcost, self.wexit, band, width = rows
+        self.width = int(width)  # > 0: ELL rows of this width (wptr[q] = q * width)
         # Evaluation sweeps pipelined over blocks wider than the band: same result, rows read once per group.
-        self.band = int(band)
-        self.block = max(self.band + 1, 512) if self.width else 0
+        self.block = max(int(band) + 1, 512)
 
-    def bellman(self, J, mu, improve_rtol, prows):
-        """One Bellman sweep; returns (change, switches, policy rows) -- ELL rows are updated in place."""
-        if self.width:
-            _, pidx, pdat, g = prows
-            change, switches = self.K.bellman_sweep_ell(self.widx, self.wdat, self.wcost, self.m, self.width, J, mu,
-                                                        improve_rtol, pidx, pdat, g)
+    def bellman(self, J, mu, improve_rtol, lo, hi, prows):
+        """One Gauss-Seidel Bellman sweep of states ``lo:hi``; returns (change, switches, the policy's rows)."""
+        if self.width:  # the policy's ELL rows follow the switches in place
+            change, switches = self.K.bellman_sweep_ell(self.sptr, self.widx, self.wdat, self.wcost, self.width, J,
+                                                        mu, improve_rtol, lo, hi, prows[1], prows[2], prows[3])
             return change, switches, prows
-        change, switches = self.K.bellman_sweep_csr(self.wptr, self.widx, self.wdat, self.wcost, self.m, J, mu,
-                                                    improve_rtol)
-        return change, switches, (self.policy(mu) if switches else prows)
+        change, switches = self.K.bellman_sweep(self.sptr, self.wptr, self.widx, self.wdat, self.wcost, J, mu,
+                                                improve_rtol, lo, hi)
+        return change, switches, (self.policy(mu, lo, hi) if switches else prows)
 
-    def policy(self, mu):
-        return self.K.policy_rows(self.wptr, self.widx, self.wdat, self.wcost, self.m, mu)
+    def policy(self, mu, lo, hi, csr: bool = False):
+        """The policy's rows over ``lo:hi``: ``(pptr, pidx, pdat, g, width)`` (ELL like the work rows unless ``csr``)."""
+        return self.K.policy_rows(self.wptr, self.widx, self.wdat, self.wcost, mu, lo, hi, 0 if csr else self.width)
 
-    def evaluate(self, rows, J, n_sweeps, tol, omega):
-        pptr, pidx, pdat, g = rows
-        if self.width and 4 * self.block <= J.size:
-            return self.K.policy_sweeps_ell_blocked(pidx, pdat, g, self.width, J, n_sweeps, tol, omega, self.block,
-                                                    _PIPELINE_DEPTH)
-        if self.width:
-            return self.K.policy_sweeps_ell(pidx, pdat, g, self.width, J, n_sweeps, tol, omega)
-        return self.K.policy_sweeps_csr(pptr, pidx, pdat, g, J, n_sweeps, tol, omega)
+    def evaluate(self, prows, J, lo, n_sweeps, tol, omega):
+        """Up to ``n_sweeps`` sweeps of the policy's system (pipelined on four blocks or more)."""
+        pptr, pidx, pdat, g, width = prows
+        block = self.block if 4 * self.block <= g.size else 0
+        return self.K.policy_sweeps(pptr, pidx, pdat, g, width, J, lo, int(n_sweeps), tol, omega, block,
+                                    _PIPELINE_DEPTH)
 
-    def check(self, J, mu):
-        return self.K.bellman_check(self.wptr, self.widx, self.wdat, self.wcost, self.m, J, mu)
+    def check(self, J, mu, lo=0, hi=None):
+        """``(max |T J - J|, max |T_mu J - J|)`` over ``lo:hi``."""
+        hi = J.size if hi is None else hi
+        return self.K.bellman_check(self.sptr, self.wptr, self.widx, self.wdat, self.wcost, J, mu, lo, hi)
 
 
-def _mpi_loop(rows: _Rows, J: np.ndarray, mu: np.ndarray, opts: ModifiedPolicyIterationOptions, confirm):
-    """Rounds until ``confirm(J)`` accepts a machine-precision end; returns (rounds, eval sweeps, converged, rows).
+@dataclass
+class _Counts:
+    """Work counters of one solve: the most Bellman sweeps of a component, backups, whether every part converged."""
 
-    ``confirm`` computes the Bellman residual on the model itself (the caller
-    needs ``Q`` anyway) and says whether it is within ``tol``.
+    most: int = 0
+    backups: int = 0
+    converged: bool = True
+
+    def add(self, rounds: int, backups: int, converged: bool) -> None:
+        self.most = max(self.most, int(rounds))
+        self.backups += int(backups)
+        self.converged &= bool(converged)
+
+
+def _slow(c1: float, c2: float, n2: int, scale: float) -> bool:
+    """Whether sweeps whose change fell from ``c1`` to ``c2`` in ``n2`` sweeps need more than ``LU_SWEEPS`` more.
+
+    Only a change that falls tells a rate: one that stays put is a front still travelling along long
+    chains (a timer), which sweeps in breadth-first order pass in a few sweeps more.
     """
+    if not (0.0 < c2 < c1) or n2 < 1:
+        return False
+    rate = (c2 / c1) ** (1.0 / n2)
+    return math.log(8.0 * _EPS * scale / c2) / math.log(rate) > LU_SWEEPS
+
+
+def _to_machine_precision(work: _Work, prows, J, lo, opts, linear: str):
+    """The policy's system swept to machine precision; returns (sweeps, whether the sweeps are too slow)."""
+    scale = 1.0 + float(np.max(J[lo:lo + prows[3].size], initial=0.0))
+    tol_eval = 8.0 * _EPS * scale
+    omega = float(opts.omega)
+    previous, first = np.inf, None
+    sweeps = stall = 0
+    while True:
+        done, last = work.evaluate(prows, J, lo, 8, tol_eval, omega)
+        sweeps += done
+        if last <= tol_eval:
+            return sweeps, False
+        if first is None:
+            first = last
+        elif linear == "auto" and sweeps >= 32 and _slow(first, last, sweeps - 8, scale):
+            return sweeps, True
+        if last >= previous:  # over-relaxation does not contract here, rounding noise, or no contraction at all
+            omega = 1.0
+            stall += 1
+            if stall >= 8:  # as exact as doubles get
+                return sweeps, False
+        previous = last
+
+
+def _solve_component(work: _Work, lo: int, hi: int, J, mu, opts, counts: _Counts, stop_slow: bool = False) -> bool:
+    """Modified policy iteration on states ``lo:hi`` (their exits final) to machine precision and ``tol``.
+
+    Returns False only with ``stop_slow``, when the sweeps measure a slowly mixing system: the
+    caller then decomposes (``J`` and ``mu`` as far as they got, the counters updated).
+    """
+    linear = str(opts.linear)
+    if linear == "lu":
+        _solve_by_lu(work, lo, hi, J, mu, opts, counts, 0)
+        return True
     rounds = sweeps = 0
+    k = hi - lo
     improve_rtol = float(opts.improve_rtol)
-    prows = rows.policy(mu)
+    prows = work.policy(mu, lo, hi)
+    half = max(int(opts.eval_sweeps) // 2, 1)
     while rounds < int(opts.max_rounds):
-        change, switches, prows = rows.bellman(J, mu, improve_rtol, prows)
+        change, switches, prows = work.bellman(J, mu, improve_rtol, lo, hi, prows)
         rounds += 1
         if switches or change > _FINAL_CHANGE * float(opts.tol):
             if opts.eval_sweeps:
-                sweeps += rows.evaluate(prows, J, int(opts.eval_sweeps), 0.0, 1.0)[0]
+                n1, c1 = work.evaluate(prows, J, lo, half, 0.0, 1.0)
+                n2, c2 = work.evaluate(prows, J, lo, int(opts.eval_sweeps) - n1, 0.0, 1.0)
+                sweeps += n1 + n2
+                # The rate of a policy that did not change this round (early policies' sweeps mix transients).
+                if linear == "auto" and not switches and _slow(c1, c2, n2, 1.0 + float(np.max(J[lo:hi], initial=0.0))):
+                    return _slow_component(work, lo, hi, J, mu, opts, counts, rounds, sweeps, stop_slow)
             continue
-        # No switch, small change: the policy's system to machine precision, then confirm.
-        scale = 1.0 + float(np.max(J, initial=0.0))
-        tol_eval = 8.0 * _EPS * scale
-        omega = float(opts.omega)
-        previous = np.inf
-        stall = 0
-        while True:
-            done, last = rows.evaluate(prows, J, 8, tol_eval, omega)
-            sweeps += done
-            if last <= tol_eval:
-                break
-            if last >= previous:  # over-relaxation does not contract here, rounding noise, or no contraction at all
-                omega = 1.0
-                stall += 1
-                if stall >= 8:  # as exact as doubles get
-                    break
-            previous = last
-        if confirm(J):
-            return rounds, sweeps, True, prows
+        # No switch, small change: the policy's system to machine precision, then the component's residual.
+        done, slow = _to_machine_precision(work, prows, J, lo, opts, linear)
+        sweeps += done
+        if slow:
+            return _slow_component(work, lo, hi, J, mu, opts, counts, rounds, sweeps, stop_slow)
+        if work.check(J, mu, lo, hi)[0] <= float(opts.tol):
+            counts.add(rounds, k * (rounds + sweeps), True)
+            return True
         improve_rtol = 0.0  # improvements below improve_rtol * (1 + J) still exceed tol: take any
-    return rounds, sweeps, False, prows
+    counts.add(rounds, k * (rounds + sweeps), False)
+    return True
 
 
-class _Final:
-    """``J``, ``Q`` and the Bellman residual on the model itself, for the work states' values ``Jw``."""
-
-    def __init__(self, P, cost2, T, work, tol, disc):
-        self.P, self.cost2, self.T, self.work, self.tol, self.disc = P, cost2, T, work, float(tol), disc
-        self.J = np.full(T.size, np.inf)
-        self.J[T] = 0.0
-        self.fin = np.zeros(T.size, dtype=bool)
-        self.fin[work] = True
-        self.Q = None
-        self.residual = np.inf
-
-    def __call__(self, Jw: np.ndarray) -> bool:
-        self.J[self.work] = Jw
-        self.Q = q_from_J(self.P, self.cost2, self.T, self.J, self.disc)
-        self.residual = float(np.max(np.abs(_column_min(self.Q)[self.fin] - self.J[self.fin]), initial=0.0))
-        return self.residual <= self.tol
+def _slow_component(work: _Work, lo: int, hi: int, J, mu, opts, counts: _Counts, rounds: int, sweeps: int,
+                    stop: bool) -> bool:
+    """Sweeps measured too slow on ``lo:hi``: policy iteration with exact evaluations there, or (``stop``) back to
+    the caller, which decomposes first."""
+    counts.add(rounds, (hi - lo) * (rounds + sweeps), True)
+    if stop:
+        return False
+    if hi - lo > LU_MAX_STATES:  # SuperLU's fill could exceed the memory: keep sweeping
+        return _solve_component(work, lo, hi, J, mu, replace(opts, linear="sweeps"), counts)
+    _solve_by_lu(work, lo, hi, J, mu, opts, counts, rounds)
+    return True
 
 
-def _proper_by_residual(K, prows, J: np.ndarray) -> bool:
+def _solve_by_lu(work: _Work, lo: int, hi: int, J, mu, opts, counts: _Counts, rounds: int) -> None:
+    """Howard's policy iteration on states ``lo:hi``: each policy's system solved exactly (SuperLU)."""
+    k = hi - lo
+    improve_rtol = float(opts.improve_rtol)
+    steps = 0
+    while rounds + steps < int(opts.max_rounds):
+        pptr, pidx, pdat, g, _ = work.policy(mu, lo, hi, csr=True)
+        rows = np.repeat(np.arange(k), np.diff(pptr))
+        inside = pidx >= lo  # the rest lead to components solved before (final values)
+        b = g + np.bincount(rows[~inside], weights=pdat[~inside] * J[pidx[~inside]], minlength=k)
+        A = sp.identity(k, format="csc") - sp.csc_matrix((pdat[inside], (rows[inside], pidx[inside] - lo)),
+                                                         shape=(k, k))
+        try:
+            J[lo:hi] = splu(A).solve(b)
+        except RuntimeError:  # an improper policy (zero-cost cycle): the caller's checks catch it
+            return counts.add(rounds + steps, k * steps, False)
+        steps += 1
+        switches, res = work.K.improve(work.sptr, work.wptr, work.widx, work.wdat, work.wcost, J, mu,
+                                       improve_rtol, lo, hi)
+        if switches == 0:
+            if res <= float(opts.tol) or improve_rtol == 0.0:
+                return counts.add(rounds + steps, k * steps, res <= float(opts.tol))
+            improve_rtol = 0.0  # improvements below improve_rtol * (1 + J) still exceed tol: take any
+    counts.add(rounds + steps, k * steps, False)
+
+
+def _solve(K, work: _Work, J, mu, work_ids, opts):
+    """The work states solved, in one block or component by component (``opts.components``); returns the work
+    rows, ``J``, ``mu`` and the work states (renumbered when decomposed) and the counters."""
+    k = J.size
+    counts = _Counts()
+    if k == 0:
+        return work, J, mu, work_ids, counts
+    if opts.components == "never" or (opts.components == "auto" and k > SMALL_COMPONENT):
+        if _solve_component(work, 0, k, J, mu, opts, counts, stop_slow=opts.components == "auto"):
+            return work, J, mu, work_ids, counts
+    # "always", a small model, or sweeps measured too slow on the whole: component by component.
+    comp, ncomp = K.work_components(work.sptr, work.wptr, work.widx)
+    cstart = np.array([0, k], dtype=np.int64)
+    if ncomp > 1:
+        *rows, mu, perm, cstart, band = K.permute_work(work.sptr, work.wact, work.wptr, work.widx, work.wdat,
+                                                       work.wcost, work.wexit, mu, comp, ncomp)
+        work = _Work(K, (*rows, band, work.width))
+        J, work_ids = J[perm], work_ids[perm]
+    del comp
+    _solve_all(work, K, cstart, J, mu, opts, counts)
+    return work, J, mu, work_ids, counts
+
+
+def _solve_all(work: _Work, K, cstart: np.ndarray, J, mu, opts, counts: _Counts) -> None:
+    """Every component in order (downstream first): small ones in compiled calls, large ones by
+    :func:`_solve_component`."""
+    ncomp = cstart.size - 1
+    c = 0
+    final_change = _FINAL_CHANGE * float(opts.tol)
+    max_small = min(_SMALL_SWEEPS, int(opts.max_rounds))
+    while c < ncomp:
+        c, most, backups = K.solve_chain(work.sptr, work.wptr, work.widx, work.wdat, work.wcost, cstart, c,
+                                         SMALL_COMPONENT, J, mu, float(opts.improve_rtol), float(opts.tol),
+                                         int(opts.eval_sweeps), final_change, max_small)
+        counts.add(most, backups, True)
+        if c < ncomp:  # a large component, or a small one that needs more than its budget
+            _solve_component(work, int(cstart[c]), int(cstart[c + 1]), J, mu, opts, counts)
+            c += 1
+
+
+def _proper_by_residual(K, work: _Work, mu: np.ndarray, J: np.ndarray) -> bool:
     r"""Whether the policy's own residual proves it proper (it reaches the terminal set almost surely).
 
     For any finite ``J`` and a closed class ``C`` of the policy's chain that
@@ -240,9 +415,7 @@ def _proper_by_residual(K, prows, J: np.ndarray) -> bool:
     """
     if not J.size:
         return True
-    pptr, pidx, pdat, g = prows
-    res, g_min, g_max = K.policy_residual(pptr, pidx, pdat, g, J)
-    width = int(np.max(np.diff(pptr), initial=0))
+    res, g_min, g_max, width = K.policy_row_residual(work.wptr, work.widx, work.wdat, work.wcost, mu, J)
     room = 4.0 * (width + 2) * _EPS * (1.0 + float(np.max(J)) + g_max)
     return bool(g_min > 0.0 and res + room < g_min)
 
@@ -260,8 +433,9 @@ def modified_policy_iteration(model: TransitionModel,
     -------
     SolveResult
         ``J = inf`` and policy -1 at hopeless states; ``stats.iterations`` counts
-        Bellman sweeps, ``stats.backups`` all single-state backups (Bellman and
-        evaluation); with ``sound=True`` also ``lower`` and ``upper``.
+        the Bellman sweeps of the component that took the most (1 when every
+        component is a single state), ``stats.backups`` all single-state backups
+        (Bellman and evaluation); with ``sound=True`` also ``lower`` and ``upper``.
 
     Examples
     --------
@@ -278,64 +452,92 @@ def modified_policy_iteration(model: TransitionModel,
     n, m = model.n_states, model.n_actions
     P = positive_P(model)
     if max(P.nnz, n * m) >= 2**31 - 1:  # int32 kernels; such models do not fit this engine's memory anyway
-
         return policy_iteration(model)
     from models.solvers import _ssp_kernels as K  # numba: loaded (and compiled or read from cache) on first use
 
-    cost2 = masked_cost(model)
-    cost = cost2.reshape(-1)
     T = np.ascontiguousarray(model.terminal, dtype=bool)
-    disc = discount_rows(model)  # None: the undiscounted kernels; else the rows of the SSP form (as_ssp)
-    leave = None if disc is None else disc < 1.0
-    rrow = np.empty(P.nnz, dtype=np.int32)
-    rptr = K.reverse_entries(P.indptr, P.indices, n, m, rrow)
-    live, allowed, order, level = K.prob1e(P.indptr, P.indices, rptr, rrow, m, T, leave)
-    if not model.all_enabled:
-        allowed &= np.diff(P.indptr) > 0  # a disabled action's row is empty: never allowed
-    del rrow, rptr
-    mu_all = K.descending_policy(P.indptr, P.indices, P.data, cost, m, allowed, live, T, level, disc)
-    work = order[~T[order]]
-    new_id = np.full(n, -1, dtype=np.int64)
-    new_id[work] = np.arange(work.size)
-    rows = _Rows(K, P, cost, m, allowed, new_id, work, disc)
-    del new_id
-    pos = rows.wcost[np.isfinite(rows.wcost)]
-    pos = pos[pos > 0]
-    # Start above J* where possible: greedy policies of an underestimate walk into the states they
-    # underestimate, and every round then climbs slowly (measured: 35 rounds at 1e6 states from
-    # c_min * hops, 26 from 1.5 * mean cost * hops).
-    Jw = _START_FACTOR * (float(pos.mean()) if pos.size else 0.0) * _discounted_hops(level[work], disc, allowed)
-    muw = mu_all[work]
-    final = _Final(P, cost2, T, work, opts.tol, disc)
-    rounds, sweeps, converged, prows = _mpi_loop(rows, Jw, muw, opts, final)
-    if not converged:
-        final(Jw)
-    proper = _proper_by_residual(K, prows, Jw) or bool(K.policy_is_proper(*prows, rows.wexit, m, muw))
+    g, live, work, mu, work_ids, Jw, reverse = _prepare(K, model, P, T)
+    work, Jw, mu, work_ids, counts = _solve(K, work, Jw, mu, work_ids, opts)
+    proper = _proper_by_residual(K, work, mu, Jw) or bool(
+        K.policy_is_proper(work.wptr, work.widx, work.wdat, work.wcost, work.wexit, mu))
     if not proper:  # zero-cost cycles fooled the rounds: the exact method answers
-
         return policy_iteration(model)
     lower = upper = None
     if opts.sound:
-        lower_w, upper_w = _certified_bounds(K, rows, Jw, muw, discounted=disc is not None)
-        lower = np.full(n, np.inf)
-        upper = np.full(n, np.inf)
-        lower[T] = upper[T] = 0.0
-        lower[work], upper[work] = lower_w, upper_w
-    del rows, prows
-    J, Q, residual = final.J, final.Q, final.residual
-    policy = greedy_policy_from_q(P, cost2, T, J, Q, tie_rtol=opts.tie_rtol, leave=leave)
+        lower, upper = _bounds_on_model(K, work, Jw, mu, work_ids, T, g.disc.size > 0)
+    J = np.full(n, np.inf)
+    J[T] = 0.0
+    J[work_ids] = Jw
+    del work, Jw, mu
+    Q, qmin = np.empty((n, m)), np.empty(n)
+    policy = np.empty(n, dtype=np.int64)
+    tied = np.empty(g.cost.size, dtype=bool)
+    tie_rtol = float(opts.tie_rtol)
+    residual, top, n_term = K.q_and_residual(g.gptr, g.cptr, P.indices, P.data, g.cost, g.cact, T, m, J, Q, qmin,
+                                             g.disc, tie_rtol, policy, tied)
+    if K.cheap_rows(g.cost, tie_rtol * (1.0 + top)) > m * n_term:  # zero-cost cycles possible: the progress rule
+        if reverse is None:
+            reverse = _reverse(K, g, P, n)
+        K.progress_policy(g.gptr, g.cptr, P.indices, g.cact, g.qstate, T, m, tied, *reverse, policy, g.leave)
+    residual = float(residual)
     seconds = time.perf_counter() - t0
-    stats = SolveStats(iterations=rounds, backups=int(work.size) * (rounds + sweeps), seconds=seconds,
-                       residual=residual, converged=bool(converged and residual <= opts.tol))
+    stats = SolveStats(iterations=counts.most, backups=counts.backups, seconds=seconds, residual=residual,
+                       converged=bool(counts.converged and residual <= opts.tol))
     return SolveResult(J=J, policy=policy, Q=Q, method="modified_policy_iteration", stats=stats, hopeless=~live,
                        lower=lower, upper=upper)
 
 
-def _discounted_hops(level: np.ndarray, disc: np.ndarray | None, allowed: np.ndarray) -> np.ndarray:
-    """``level`` as floats, or for a discounted model ``(1 - b^level) / (1 - b)`` (``b`` the largest factor
-    of the allowed rows, if below 1): the discounted number of steps of a walk that many hops long."""
+def _reverse(K, g: _Grouped, P, n: int):
+    """``(rptr, rrow)``: the reverse graph over the grouped rows (:func:`~models.solvers._ssp_kernels.reverse_entries`)."""
+    rrow = np.empty(P.nnz, dtype=np.int32)
+    return K.reverse_entries(g.cptr, P.indices, n, rrow), rrow
+
+
+def _prepare(K, model: TransitionModel, P, T: np.ndarray):
+    """Steps 1-4 of the module docstring: the grouped rows, the live states, the work rows in breadth-first order
+    with the proper start policy and the start ``J``; the reverse graph when the tie rule may need it again.
+
+    Returns ``(grouped, live, work, mu, work_ids, J, reverse)``.
+    """
+    n, m = model.n_states, model.n_actions
+    g = _Grouped(K, model, P)
+    rptr, rrow = _reverse(K, g, P, n)
+    live, allowed, order, level = K.prob1e(g.cptr, P.indices, g.qstate, m, rptr, rrow, T, g.leave)
+    reverse = (rptr, rrow) if np.any(g.cost[~T[g.state_of_rows(m)]] <= ZERO_COST) else None  # memory at 1e7
+    del rptr, rrow
+    work_ids = order[~T[order]]
+    new_id = np.full(n, -1, dtype=np.int32)
+    new_id[work_ids] = np.arange(work_ids.size, dtype=np.int32)
+    *rows, mu, band, width = K.work_rows(g.gptr, g.cptr, P.indices, P.data, g.cost, g.cact, m, allowed, work_ids,
+                                         new_id, level, T, g.disc, _ELL_SLACK)
+    # The largest factor below 1 of the rows that can be chosen (the start counts hops discounted by it).
+    b = float(np.max(g.disc[allowed], initial=0.0)) if g.disc.size else 1.0
+    del new_id, allowed
+    work = _Work(K, (*rows, band, width))
+    del rows
+    pos = work.wcost[work.wcost > 0]
+    # Start above J* where possible: greedy policies of an underestimate walk into the states they
+    # underestimate, and every round then climbs slowly (measured: 35 rounds at 1e6 states from
+    # c_min * hops, 26 from 1.5 * mean cost * hops).
+    J = _START_FACTOR * (float(pos.mean()) if pos.size else 0.0) * _discounted_hops(level[work_ids], b)
+    return g, live, work, mu, work_ids, J, reverse
+
+
+def _bounds_on_model(K, work: _Work, Jw, mu, work_ids, T, discounted: bool):
+    """Certified bounds of the work states (:func:`_certified_bounds`), placed on the model's states."""
+    lower_w, upper_w = _certified_bounds(K, work, Jw, mu, discounted=discounted)
+    n = T.size
+    lower = np.full(n, np.inf)
+    upper = np.full(n, np.inf)
+    lower[T] = upper[T] = 0.0
+    lower[work_ids], upper[work_ids] = lower_w, upper_w
+    return lower, upper
+
+
+def _discounted_hops(level: np.ndarray, b: float) -> np.ndarray:
+    """``level`` as floats, or for ``b < 1`` (a discounted model's largest factor) ``(1 - b^level) / (1 - b)``:
+    the discounted number of steps of a walk that many hops long."""
     h = level.astype(float)
-    b = float(np.max(disc[allowed], initial=0.0)) if disc is not None else 1.0
     if b < 1.0:
         h = -np.expm1(h * np.log(b)) / (1.0 - b)
     return h
@@ -348,12 +550,12 @@ def _tenfold(a: float, b: float, n: int = 12):
         a, b = 10.0 * a, 10.0 * b
 
 
-def _first_bounds(K, rows: _Rows, mu: np.ndarray, candidates, lower, upper):
+def _first_bounds(K, work: _Work, mu: np.ndarray, candidates, lower, upper):
     """The first candidate ``(L, U)`` pairs that pass ``T L >= L`` / ``T_mu U <= U``; bounds already found stay."""
     for L, U in candidates:
         L = L if lower is None else lower
         U = U if upper is None else upper
-        low, up = K.bound_checks(rows.wptr, rows.widx, rows.wdat, rows.wcost, rows.m, L, U, mu)
+        low, up = K.bound_checks(work.sptr, work.wptr, work.widx, work.wdat, work.wcost, L, U, mu)
         if lower is None and low >= 0.0:
             lower = L
         if upper is None and up <= 0.0:
@@ -363,22 +565,22 @@ def _first_bounds(K, rows: _Rows, mu: np.ndarray, candidates, lower, upper):
     return lower, upper
 
 
-def _work_modulus(rows: _Rows) -> float:
-    """``beta``: the largest row sum of the work rows that can be chosen (finite cost), with room for rounding."""
-    sizes = np.diff(rows.wptr)
-    sums = np.bincount(np.repeat(np.arange(sizes.size), sizes), weights=rows.wdat, minlength=sizes.size)
-    beta = float(np.max(sums[np.isfinite(rows.wcost)], initial=0.0))
+def _work_modulus(work: _Work) -> float:
+    """``beta``: the largest row sum of the work rows (all can be chosen), with room for rounding."""
+    sizes = np.diff(work.wptr)
+    sums = np.bincount(np.repeat(np.arange(sizes.size), sizes), weights=work.wdat, minlength=sizes.size)
+    beta = float(np.max(sums, initial=0.0))
     return beta + (float(np.max(sizes, initial=0)) + 2.0) * _EPS
 
 
-def _contraction_bounds(K, rows: _Rows, J: np.ndarray, mu: np.ndarray, res: float, res_mu: float, base: float):
+def _contraction_bounds(K, work: _Work, J: np.ndarray, mu: np.ndarray, res: float, res_mu: float, base: float):
     r"""Bounds ``lower <= J* <= upper`` from the max-norm contraction of a discounted model, or ``(None, None)``.
 
     Every work row ``q`` of state ``s`` reads ``Q_q(J) = c_q + sum_e w_e J(j_e)`` with ``w >= 0``
     and ``sum_e w_e <= beta`` (:func:`_work_modulus`). For the SSP form of a discounted model
     (factor ``d``, self loop ``p_ss``, terminal mass ``p_T``) the sum is
-    ``d (1 - p_ss - p_T) / (1 - d p_ss) <= d``, so ``beta <= max d`` over the rows that can be
-    chosen, below 1 when every such factor is. Then ``|Q_q(J) - Q_q(J')| <= beta ||J - J'||``, so
+    ``d (1 - p_ss - p_T) / (1 - d p_ss) <= d``, so ``beta <= max d`` over the work rows,
+    below 1 when every such factor is. Then ``|Q_q(J) - Q_q(J')| <= beta ||J - J'||``, so
     ``T`` and ``T_mu`` are ``beta``-contractions in the max norm, and with ``r = ||T J - J||``,
     ``r_mu = ||T_mu J - J||``:
 
@@ -390,16 +592,16 @@ def _contraction_bounds(K, rows: _Rows, J: np.ndarray, mu: np.ndarray, res: floa
     doubles (they hold exactly for these ``L``, ``U``: ``T L >= T J - beta r / (1 - beta) >= L``);
     the radii grow tenfold from the residuals plus a rounding allowance until they pass.
     """
-    beta = _work_modulus(rows)
+    beta = _work_modulus(work)
     if not beta < 1.0:
         return None, None
-    room = base + 4.0 * (float(np.max(np.diff(rows.wptr), initial=0)) + 2.0) * _EPS * (
-        1.0 + float(np.max(J, initial=0.0)) + float(np.max(rows.wcost[np.isfinite(rows.wcost)], initial=0.0)))
+    room = base + 4.0 * (float(np.max(np.diff(work.wptr), initial=0)) + 2.0) * _EPS * (
+        1.0 + float(np.max(J, initial=0.0)) + float(np.max(work.wcost, initial=0.0)))
     radii = (((res + room) * k / (1.0 - beta), (res_mu + room) * k / (1.0 - beta)) for k, _ in _tenfold(1.0, 0.0))
-    return _first_bounds(K, rows, mu, ((np.maximum(J - r, 0.0), J + r_mu) for r, r_mu in radii), None, None)
+    return _first_bounds(K, work, mu, ((np.maximum(J - r, 0.0), J + r_mu) for r, r_mu in radii), None, None)
 
 
-def _certified_bounds(K, rows: _Rows, J: np.ndarray, mu: np.ndarray, *,
+def _certified_bounds(K, work: _Work, J: np.ndarray, mu: np.ndarray, *,
                       discounted: bool = False) -> tuple[np.ndarray, np.ndarray]:
     r"""``lower = (1 - a) J`` with ``T lower >= lower`` and ``upper = (1 + b) J`` with ``T_mu upper <= upper``.
 
@@ -415,29 +617,29 @@ def _certified_bounds(K, rows: _Rows, J: np.ndarray, mu: np.ndarray, *,
     with ``h`` the policy's expected number of steps is tried the same way, and
     a bound that still fails falls back to ``0`` (lower) or ``inf`` (upper).
     """
-    res, res_mu = rows.check(J, mu)
-    finite = rows.wcost[np.isfinite(rows.wcost)]
-    c_pos = finite[finite > 0]
+    res, res_mu = work.check(J, mu)
+    c_pos = work.wcost[work.wcost > 0]
     c_min = float(c_pos.min()) if c_pos.size else 0.0
     base = max(res, res_mu, 16.0 * _EPS * (1.0 + float(np.max(J, initial=0.0))))
     a = b = 2.0 * base / c_min if c_min > 0 else 1e-12
     scaled = (((1.0 - min(a_k, 1.0)) * J, (1.0 + b_k) * J) for a_k, b_k in _tenfold(a, b))
-    lower, upper = _first_bounds(K, rows, mu, scaled, None, None)
+    lower, upper = _first_bounds(K, work, mu, scaled, None, None)
     if lower is None or upper is None:
         # Zero-cost actions: shift by the policy's expected (scaled) number of steps h = 1 + P_mu h instead,
         # T_mu (J + eta h) = T_mu J + eta (h - 1), which absorbs a residual up to eta.
-        pptr, pidx, pdat, _ = rows.policy(mu)
+        pptr, pidx, pdat, _, width = work.policy(mu, 0, J.size)
         h = np.ones_like(J)
-        rows.evaluate((pptr, pidx, pdat, np.ones_like(J)), h, 1_000_000, 1e-6 * (1.0 + float(np.max(h))), 1.0)
+        work.evaluate((pptr, pidx, pdat, np.ones_like(J), width), h, 0, 1_000_000, 1e-6 * (1.0 + float(np.max(h))),
+                      1.0)
         shifted = ((np.maximum(J - eta * h, 0.0), J + eta * h) for eta, _ in _tenfold(2.0 * base, 0.0))
-        lower, upper = _first_bounds(K, rows, mu, shifted, lower, upper)
+        lower, upper = _first_bounds(K, work, mu, shifted, lower, upper)
     if lower is None:
         lower = np.zeros_like(J)
     if upper is None:
         upper = np.full_like(J, np.inf)
     if not discounted:
         return lower, upper
-    lower_c, upper_c = _contraction_bounds(K, rows, J, mu, res, res_mu, base)
+    lower_c, upper_c = _contraction_bounds(K, work, J, mu, res, res_mu, base)
     # Both pairs are certified: the tighter one at every state is too.
     if lower_c is not None:
         lower = np.maximum(lower, lower_c)

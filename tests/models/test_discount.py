@@ -42,7 +42,7 @@ from models.solvers import (
 )
 from models.solvers._core import discount_rows
 from models.solvers._small import solve_small
-from models.solvers.mpi import _contraction_bounds, _Rows, _work_modulus
+from models.solvers.mpi import _contraction_bounds, _prepare, _work_modulus
 from models.transition import TransitionModel, models_equal
 from tests.helpers import random_ssp, ssp, trap_model
 from tests.helpers.oracles import brute_force_optimum, dense_policy_value
@@ -211,14 +211,15 @@ def test_small_kernel_properness_counts_only_leaving_rows():
 
     m = mixed_model()
     n, a, P = m.n_states, m.n_actions, m.P
-    rrow = np.empty(P.nnz, dtype=np.int64)
-    rptr = K.reverse_entries(P.indptr, P.indices, n, a, rrow)
+    _, cptr, _, _, grow = K.compact_rows(P.indptr, n, a)
+    rrow = np.empty(P.nnz, dtype=np.int32)
+    rptr = K.reverse_entries(cptr, P.indices, n, rrow)
     leave = discount_rows(m) < 1.0
     seen, queue = np.empty(n, dtype=np.bool_), np.empty(n, dtype=np.int64)
 
     def proper(work, mu):
-        return _small._policy_proper(rptr, rrow, a, np.asarray(m.terminal), np.array(work), np.array(mu), seen, queue,
-                                     leave)
+        return _small._policy_proper(rptr, rrow, grow, a, np.asarray(m.terminal), np.array(work), np.array(mu), seen,
+                                     queue, leave)
 
     assert proper([1, 3], [0, 0, 0, 0, -1])  # s1 leaves (d = 0.9), s3 moves to s1
     assert not proper([0], [0, 0, 0, 0, -1])  # s0 loops with d = 1
@@ -346,32 +347,36 @@ def test_sound_bounds_bracket_discounted_values():
         assert np.max((r.upper[fin] - r.lower[fin]) / (1 + exact[fin]), initial=0) < 1e-9
 
 
-def test_contraction_bounds_alone_are_certified():
+def _work_of(model):
+    """The engine's work rows of ``model``, its work states, and the work row of each state's action."""
     from models.solvers import _ssp_kernels as K  # numba: imported where a kernel is called
 
+    _, _, work, _, ids, _, _ = _prepare(K, model, model.P, np.asarray(model.terminal))
+
+    def rows(actions):
+        return np.array([work.sptr[s] + np.flatnonzero(work.wact[work.sptr[s]:work.sptr[s + 1]] == u)[0]
+                         for s, u in enumerate(actions)], dtype=np.int64)
+
+    return K, work, ids, rows
+
+
+def test_contraction_bounds_alone_are_certified():
     m = grid_maze((15, 15), slip=0.2, seed=5).with_discount(0.9 ** np.random.default_rng(0).integers(1, 3, (225, 4)))
     exact = policy_iteration(m)
-    n, a = m.n_states, m.n_actions
-    P, T, disc = m.P, np.asarray(m.terminal), discount_rows(m)
-    rrow = np.empty(P.nnz, dtype=np.int32)
-    rptr = K.reverse_entries(P.indptr, P.indices, n, a, rrow)
-    live, allowed, order, level = K.prob1e(P.indptr, P.indices, rptr, rrow, a, T, disc < 1.0)
-    work = order[~T[order]]
-    new_id = np.full(n, -1, dtype=np.int64)
-    new_id[work] = np.arange(work.size)
-    rows = _Rows(K, P, np.asarray(m.cost).reshape(-1), a, allowed, new_id, work, disc)
-    assert _work_modulus(rows) <= 0.9 + 1e-12
-    J = exact.J[work] + np.random.default_rng(1).uniform(-1e-6, 1e-6, work.size)  # a residual to absorb
-    mu = exact.policy[work]
-    res, res_mu = rows.check(J, mu)
-    lower, upper = _contraction_bounds(K, rows, J, mu, res, res_mu, 1e-15)
-    assert np.all(lower <= exact.J[work]) and np.all(exact.J[work] <= upper)
+    K, work, ids, rows = _work_of(m)
+    assert _work_modulus(work) <= 0.9 + 1e-12
+    J = exact.J[ids] + np.random.default_rng(1).uniform(-1e-6, 1e-6, ids.size)  # a residual to absorb
+    mu = rows(exact.policy[ids])
+    res, res_mu = work.check(J, mu)
+    lower, upper = _contraction_bounds(K, work, J, mu, res, res_mu, 1e-15)
+    assert np.all(lower <= exact.J[ids]) and np.all(exact.J[ids] <= upper)
     assert np.max(upper - lower) <= 2 * 10 * (max(res, res_mu) + 1e-12) / (1 - 0.9)
     # an undiscounted model whose rows do not all enter the terminal set: no contraction, no bounds
     plain = grid_maze((15, 15), slip=0.2, seed=5)
-    K.prob1e(plain.P.indptr, plain.P.indices, rptr, rrow, a, T, None)
-    rows1 = _Rows(K, plain.P, np.asarray(plain.cost).reshape(-1), a, allowed, new_id, work, None)
-    assert _contraction_bounds(K, rows1, J, mu, res, res_mu, 1e-15) == (None, None)
+    K, work1, ids1, rows1 = _work_of(plain)
+    mu1 = rows1(exact.policy[ids1])
+    assert _contraction_bounds(K, work1, J[np.argsort(ids)][np.argsort(np.argsort(ids1))], mu1, res, res_mu,
+                               1e-15) == (None, None)
 
 
 def test_options_of_the_ssp_form_are_checked_against_the_model():

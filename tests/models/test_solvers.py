@@ -408,31 +408,29 @@ def test_mpi_options_validate():
     assert capped.stats.iterations == 1 and not capped.stats.converged
 
 
+def _work_of(model):
+    """The engine's work rows of ``model`` (breadth-first order), its start policy and the start ``J``."""
+    from models.solvers import _ssp_kernels as K
+    from models.solvers.mpi import _prepare
+
+    _, _, work, mu, ids, J, _ = _prepare(K, model, model.P, np.asarray(model.terminal))
+    return K, work, mu, ids, J
+
+
 def test_pipelined_evaluation_sweeps_equal_plain_gauss_seidel():
     # The pipelined kernel runs several sweeps one block apart; with blocks >= the band it must reproduce
-    # plain Gauss-Seidel sweeps bit for bit.
-    from models.solvers import _ssp_kernels as K
-    from models.solvers.mpi import _Rows
-
-    m = grid_maze((40, 40), slip=0.2, seed=1)
-    P, n, nA = m.P, m.n_states, m.n_actions
-    T = np.asarray(m.terminal)
-    cost = np.asarray(m.cost).reshape(-1)
-    rrow = np.empty(P.nnz, dtype=np.int32)
-    rptr = K.reverse_entries(P.indptr, P.indices, n, nA, rrow)
-    live, allowed, order, level = K.prob1e(P.indptr, P.indices, rptr, rrow, nA, T, None)
-    mu0 = K.descending_policy(P.indptr, P.indices, P.data, cost, nA, allowed, live, T, level, None)
-    work = order[~T[order]]
-    new_id = np.full(n, -1, dtype=np.int64)
-    new_id[work] = np.arange(work.size)
-    rows = _Rows(K, P, cost, nA, allowed, new_id, work, None)
-    assert rows.width == 4 and rows.block < work.size // 2
-    _, pidx, pdat, g = rows.policy(mu0[work])
-    J0 = level[work].astype(float)
-    a, b = J0.copy(), J0.copy()
-    K.policy_sweeps_ell(pidx, pdat, g, rows.width, a, 21, 0.0, 1.0)
-    K.policy_sweeps_ell_blocked(pidx, pdat, g, rows.width, b, 21, 0.0, 1.0, rows.band + 1, 8)
-    assert np.array_equal(a, b)
+    # plain Gauss-Seidel sweeps bit for bit, on ELL (fixed-width) and CSR policy rows alike.
+    K, work, mu, ids, J0 = _work_of(grid_maze((40, 40), slip=0.2, seed=1))
+    assert work.width == 4 and work.block < ids.size // 2
+    for rows in (work.policy(mu, 0, ids.size), work.policy(mu, 0, ids.size, csr=True)):
+        a, b = J0.copy(), J0.copy()
+        K.policy_sweeps(*rows, a, 0, 21, 0.0, 1.0, 0, 8)
+        K.policy_sweeps(*rows, b, 0, 21, 0.0, 1.0, work.block, 8)
+        assert np.array_equal(a, b)
+    ell, csr = J0.copy(), J0.copy()  # and the two layouts sum in the same order
+    K.policy_sweeps(*work.policy(mu, 0, ids.size), ell, 0, 5, 0.0, 1.0, 0, 8)
+    K.policy_sweeps(*work.policy(mu, 0, ids.size, csr=True), csr, 0, 5, 0.0, 1.0, 0, 8)
+    assert np.array_equal(ell, csr)
 
 
 def test_compiled_deterministic_pass_equals_the_array_pass(monkeypatch):
@@ -451,30 +449,30 @@ def test_compiled_deterministic_pass_equals_the_array_pass(monkeypatch):
 def test_residual_proves_properness_only_when_it_must_hold():
     # A finite J whose policy residual is below the policy's smallest cost rules out a closed class that
     # avoids the goal; a trap (0 <-> 1 forever) can never pass, whatever J, and zero-cost rows prove nothing.
+    from types import SimpleNamespace
+
     from models.solvers import _ssp_kernels as K
     from models.solvers.mpi import _proper_by_residual
 
-    def rows(ptr, idx, dat, g):
-        return (np.array(ptr, dtype=np.int64), np.array(idx, dtype=np.int32), np.array(dat, dtype=float),
-                np.array(g, dtype=float))
+    def rows(ptr, idx, dat, g):  # one work row per state: the policy's
+        return SimpleNamespace(wptr=np.array(ptr, dtype=np.int64), widx=np.array(idx, dtype=np.int32),
+                               wdat=np.array(dat, dtype=float), wcost=np.array(g, dtype=float))
 
+    mu = np.arange(2, dtype=np.int64)
     trap = rows([0, 1, 2], [1, 0], [1.0, 1.0], [1.0, 1.0])
     for J in ([5.0, 5.0], [0.0, 1.0], [3.0, 2.5], [1e6, 1e6 + 0.999]):
-        assert not _proper_by_residual(K, trap, np.array(J))
+        assert not _proper_by_residual(K, trap, mu, np.array(J))
     chain = rows([0, 0, 1], [0], [1.0], [1.0, 1.0])  # state 0 leaves to the goal, state 1 goes to 0
-    assert _proper_by_residual(K, chain, np.array([1.0, 2.0]))
-    assert not _proper_by_residual(K, chain, np.array([1.0, 3.5]))  # residual 1.5 >= min cost: no proof
+    assert _proper_by_residual(K, chain, mu, np.array([1.0, 2.0]))
+    assert not _proper_by_residual(K, chain, mu, np.array([1.0, 3.5]))  # residual 1.5 >= min cost: no proof
     free = rows([0, 0, 1], [0], [1.0], [0.0, 1.0])
-    assert not _proper_by_residual(K, free, np.array([0.0, 1.0]))
+    assert not _proper_by_residual(K, free, mu, np.array([0.0, 1.0]))
 
 
 @pytest.mark.parametrize("width", [3, 6, 9])
 def test_modified_policy_iteration_on_wide_rows_equals_policy_iteration(width):
     # Rows of 1-4 entries run compiled copies with the row length fixed; wider rows run the written-out loops.
     # Both must give policy iteration's exact answer (SuperLU), and the ELL layout must be the one taken.
-    from models.solvers import _ssp_kernels as K
-    from models.solvers.mpi import _Rows
-
     rng = np.random.default_rng(width)
     n, m = 1500, 3
     rows = n * m
@@ -500,11 +498,5 @@ def test_modified_policy_iteration_on_wide_rows_equals_policy_iteration(width):
     assert np.max(np.abs(mpi.J[fin] - pi.J[fin]) / (1.0 + pi.J[fin])) < 1e-10
     assert np.array_equal(mpi.policy, pi.policy)
     # the layout this test means to cover
-    Pp, c = model.P, np.asarray(model.cost).reshape(-1)
-    rrow = np.empty(Pp.nnz, dtype=np.int32)
-    rptr = K.reverse_entries(Pp.indptr, Pp.indices, n, m, rrow)
-    live, allowed, order, level = K.prob1e(Pp.indptr, Pp.indices, rptr, rrow, m, T, None)
-    work = order[~T[order]]
-    new_id = np.full(n, -1, dtype=np.int64)
-    new_id[work] = np.arange(work.size)
-    assert _Rows(K, Pp, c, m, allowed, new_id, work, None).width > (4 if width > 4 else 0)
+    _, work, _, _, _ = _work_of(model)
+    assert work.width > (4 if width > 4 else 0)
