@@ -17,6 +17,14 @@ from models.transition import TransitionModel, reach_mask, reversed_state_graph,
 #: Default relative tolerance under which two Q values count as a tie.
 TIE_RTOL = 1e-9
 
+#: Largest model (states, and state-action rows) of the compiled one-call path (``models.solvers._small``).
+#: Measured (one shared-machine run, best of 30): slip-0.2 mazes of 64 / 100 / 144 states (4 actions) took
+#: 55 / 125 / 356 us there against 154 / 165 / 188 us on the general path; random SSPs (3 actions) of
+#: 64 / 96 / 128 states 47 / 123 / 615 us against 356 / 393 / 733 us: the dense O(k^3) evaluation
+#: overtakes the general path's fixed overhead at 100-150 states. Here so that choosing a method imports no numba.
+SMALL_MAX_STATES = 100
+SMALL_MAX_ROWS = 600
+
 
 def positive_P(model: TransitionModel) -> sp.csr_matrix:
     """``model.P`` without explicit zero entries (every stored entry is a positive probability)."""

@@ -52,6 +52,8 @@ import time
 import numba as nb
 import numpy as np
 
+from models.solvers._core import SMALL_MAX_ROWS as MAX_ROWS
+from models.solvers._core import SMALL_MAX_STATES as MAX_STATES
 from models.solvers._core import discount_rows
 from models.solvers._ssp_kernels import compact_rows, descending_policy, greedy, prob1e, reverse_entries
 from models.solvers.graph import GraphOptions
@@ -62,13 +64,6 @@ from models.transition import TransitionModel
 __all__ = ["solve_small", "solve_small_graph", "MAX_STATES", "MAX_ROWS", "MAX_GRAPH_STATES", "MAX_GRAPH_ROWS",
            "PIVOT_MIN"]
 
-#: Largest model (states, and state-action rows) solved here; larger ones go to the general engine.
-#: Measured (one shared-machine run, best of 30): slip-0.2 mazes of 64 / 100 / 144 states (4 actions) took
-#: 55 / 125 / 356 us here against 154 / 165 / 188 us on the general path; random SSPs (3 actions) of
-#: 64 / 96 / 128 states 47 / 123 / 615 us against 356 / 393 / 733 us: the dense O(k^3) evaluation
-#: overtakes the general path's fixed overhead at 100-150 states.
-MAX_STATES = 100
-MAX_ROWS = 600
 #: The same for deterministic models (:func:`solve_small_graph`, an O(n^2) Dijkstra). Measured (deterministic
 #: mazes, 4 actions, best of 30): 100 / 225 / 400 / 625 states took 22 / 67 / 173 / 387 us here against
 #: 181 / 179 / 200 / 222 us for :func:`~models.solvers.graph_shortest_paths`.

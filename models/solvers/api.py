@@ -7,7 +7,16 @@ import functools
 import numpy as np
 
 from models.errors import ModelError
-from models.solvers._core import TIE_RTOL, discount_rows, greedy_policy_from_q, masked_cost, positive_P, q_from_J
+from models.solvers._core import (
+    SMALL_MAX_ROWS,
+    SMALL_MAX_STATES,
+    TIE_RTOL,
+    discount_rows,
+    greedy_policy_from_q,
+    masked_cost,
+    positive_P,
+    q_from_J,
+)
 from models.solvers._core import residual_of_arrays as _bellman_residual
 from models.solvers.graph import GraphOptions, graph_shortest_paths
 from models.solvers.mpi import ModifiedPolicyIterationOptions, modified_policy_iteration
@@ -16,7 +25,7 @@ from models.solvers.result import SolveResult
 from models.solvers.vi import ValueIterationOptions, value_iteration
 from models.transition import TransitionModel
 
-__all__ = ["solve", "METHODS", "CERTIFIES_INFINITE", "greedy_policy", "bellman_residual"]
+__all__ = ["solve", "METHODS", "CERTIFIES_INFINITE", "UNCOMPILED_MAX_STATES", "greedy_policy", "bellman_residual"]
 
 #: Methods of :func:`solve`.
 METHODS = ("auto", "graph", "modified_policy_iteration", "policy_iteration", "value_iteration")
@@ -41,13 +50,16 @@ def solve(model: TransitionModel, method: str = "auto", *,
     ----------
     model : TransitionModel
     method : {"auto", "graph", "modified_policy_iteration", "policy_iteration", "value_iteration"}
-        ``"auto"``: ``"graph"`` for undiscounted deterministic models (at most
-        ``models.solvers._small.MAX_GRAPH_STATES`` states: the same answer in
-        one compiled call), else
-        ``"modified_policy_iteration"`` (compiled sweeps, ends with the policy's
-        system solved to machine precision; models of at most
-        ``models.solvers._small.MAX_STATES`` states get the same answer from
-        exact policy iteration in one compiled call); with ``options`` given, the
+        ``"auto"``: chosen from the model's features. ``"graph"`` for undiscounted
+        deterministic models (at most ``models.solvers._small.MAX_GRAPH_STATES``
+        states: the same answer in one compiled call); else, for a tiny model (at
+        most ``models.solvers._small.MAX_STATES`` states),
+        ``"modified_policy_iteration"``'s answer from exact policy iteration in one
+        compiled call; up to :data:`UNCOMPILED_MAX_STATES` states
+        ``"policy_iteration"`` (exact SuperLU evaluations, no numba: a first solve
+        in a process pays no compiled-kernel loading); above,
+        ``"modified_policy_iteration"`` (compiled sweeps, component by component
+        where the model mixes slowly, exact end). With ``options`` given, the
         method those options belong to.
     options : the method's options dataclass, optional
         ``GraphOptions``, ``ModifiedPolicyIterationOptions``, ``PolicyIterationOptions``
@@ -85,8 +97,8 @@ def solve(model: TransitionModel, method: str = "auto", *,
             if not method:
                 raise ModelError(f"options must be one of {[v.__name__ for v in _OPTIONS.values()]}, "
                                  f"got {type(options).__name__}")
-        else:  # shortest paths do not discount
-            method = "graph" if model.is_deterministic and not model.is_discounted else "modified_policy_iteration"
+        else:
+            method = _auto_method(model)
     if options is not None and not isinstance(options, _OPTIONS[method]):
         raise ModelError(f"method {method!r} takes {_OPTIONS[method].__name__}, got {type(options).__name__}")
     if method == "graph":
@@ -99,6 +111,22 @@ def solve(model: TransitionModel, method: str = "auto", *,
     if method == "policy_iteration":
         return policy_iteration(model, options)
     return value_iteration(model, options)
+
+
+#: ``method="auto"`` on a stochastic model of at most this many states (and more than the compiled one-call path
+#: takes, ``models.solvers._small.MAX_STATES``) solves by exact policy iteration (SuperLU), which needs no numba:
+#: the first solve in a process then pays no compiled-kernel loading (numba's import alone is ~0.25 s).
+UNCOMPILED_MAX_STATES = 10_000
+def _auto_method(model: TransitionModel) -> str:
+    """The method ``"auto"`` takes, from the model's features: shortest paths for an undiscounted deterministic
+    model; else the compiled one-call path for a tiny model (``models.solvers._small.MAX_STATES``), exact policy
+    iteration without numba up to :data:`UNCOMPILED_MAX_STATES` states, modified policy iteration on compiled
+    sweeps above."""
+    if model.is_deterministic and not model.is_discounted:  # shortest paths do not discount
+        return "graph"
+    n = model.n_states
+    tiny = n <= SMALL_MAX_STATES and n * model.n_actions <= SMALL_MAX_ROWS
+    return "policy_iteration" if not tiny and n <= UNCOMPILED_MAX_STATES else "modified_policy_iteration"
 
 
 @functools.cache

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import networkx as nx
 import numpy as np
 from scipy.sparse import csgraph
 
@@ -26,6 +26,9 @@ from models.solvers._core import (
 )
 from models.solvers.result import SolveResult, SolveStats
 from models.transition import TransitionModel, discount_text, reversed_state_graph
+
+if TYPE_CHECKING:
+    import networkx as nx
 
 __all__ = ["GraphOptions", "graph_shortest_paths", "graph_view", "GRAPH_BACKENDS", "strongly_connected_components",
            "policy_path"]
@@ -102,6 +105,8 @@ def graph_view(model: TransitionModel, *, multigraph: bool = False) -> nx.DiGrap
     src, act = np.divmod(rows, m)
     dst, prob = P.indices, P.data
     c = np.asarray(model.cost)[src, act]
+    import networkx as nx  # only here and in the networkx backend: ~0.1 s of every solve's start-up otherwise
+
     G = nx.MultiDiGraph() if multigraph else nx.DiGraph()
     G.add_nodes_from((i, {"terminal": bool(t), "label": model.state_label(i)}) for i, t in enumerate(model.terminal))
     names = model.actions
@@ -146,6 +151,8 @@ def _dijkstra_networkx(model: TransitionModel) -> np.ndarray:
     w = np.asarray(model.cost).reshape(-1)[rows]
     # Reversed edges j -> i; keep the cheapest of parallel edges (added last wins in a DiGraph).
     order = np.lexsort((-w, src, dst))
+    import networkx as nx
+
     R = nx.DiGraph()
     R.add_nodes_from(range(n))
     R.add_weighted_edges_from(zip(dst[order].tolist(), src[order].tolist(), w[order].tolist()))

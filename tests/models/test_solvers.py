@@ -355,7 +355,7 @@ def test_strongly_connected_components_and_policy_paths(maze):
 @pytest.mark.parametrize("slip", [0.1, 0.3])
 def test_mpi_is_exact_on_slip_mazes(slip):
     m = grid_maze((14, 13), slip=slip, seed=3)
-    r = solve(m)
+    r = solve(m, "modified_policy_iteration")
     assert r.method == "modified_policy_iteration" and r.stats.converged
     assert r.stats.residual <= 1e-9 and bellman_residual(m, r.J) <= 1e-9
     # The policy's exact value (direct sparse solve) is J to machine precision, and the policy is greedy for J.

@@ -135,8 +135,12 @@ def test_size_limit_sends_big_models_to_the_general_path():
     big = grid_maze((11, 10), slip=0.2, seed=1)
     assert big.n_states > MAX_STATES or big.n_states * big.n_actions > MAX_ROWS
     assert solve_small(big) is None
-    r, ref = solve(big), modified_policy_iteration(big)
+    r, ref = solve(big, "modified_policy_iteration"), modified_policy_iteration(big)
     assert np.array_equal(r.J, ref.J) and np.array_equal(r.policy, ref.policy)
+    # "auto" takes exact policy iteration (no numba) there, the same answer to the engine's tolerance
+    auto = solve(big)
+    assert auto.method == "policy_iteration" and np.array_equal(auto.policy, ref.policy)
+    np.testing.assert_allclose(auto.J, ref.J, rtol=1e-12)
     assert r.stats.iterations == ref.stats.iterations  # the general path's counters (Bellman sweeps)
     small = grid_maze((4, 4), slip=0.2, seed=1)
     assert small.n_states <= MAX_STATES and solve_small(small) is not None
