@@ -40,3 +40,30 @@ def test_importing_the_light_layers_loads_no_heavy_dependency(statement):
     )
     res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert res.stdout.strip() == "", f"{statement!r} loaded {res.stdout.strip()}"
+
+
+def _commands() -> list[str]:
+    from planner.commands import COMMANDS
+
+    return list(COMMANDS)
+
+
+@pytest.mark.parametrize("command", _commands())
+def test_every_command_help_loads_no_heavy_dependency(command):
+    # `stmplan COMMAND --help` builds that command's parser (its module imported) and prints: no numba (imported
+    # only where a kernel is called), nor any other heavy dependency.
+    code = (
+        "import contextlib, io, sys\n"
+        "from planner.cli import build_parser\n"
+        f"argv = [{command!r}, '--help']\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    try:\n"
+        "        build_parser(argv[0], argv).parse_args(argv)\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        "heavy = [m for m in ('numba', 'pydrake', 'casadi', 'matplotlib', 'gymnasium', 'stormpy', 'dask', 'tqdm')"
+        " if m in sys.modules]\n"
+        "print(','.join(heavy))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert res.stdout.strip() == "", f"stmplan {command} --help loaded {res.stdout.strip()}"

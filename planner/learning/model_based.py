@@ -46,7 +46,6 @@ from models.errors import LearningError
 from models.jsonable import fields_json
 from models.solvers import solve
 from models.transition import TransitionModel
-from planner.learning import _kernels as K
 from planner.learning.env import ModelEnv
 from planner.learning.qlearning import CheckOutcome, OptimalReference, QLearningOptions, compile_problem, seed_state
 
@@ -199,6 +198,8 @@ class _Learner:
 
 
 def _checks(Qsnap: np.ndarray, problem) -> list[bool]:
+    from planner.learning import _kernels as K  # numba: imported where a kernel is called
+
     crit = K.CRIT_POLICY if problem.options.criterion == "policy" else K.CRIT_VALUE
     tol = float(problem.options.tol)
     Qt = Qsnap.tolist()

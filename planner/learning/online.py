@@ -32,7 +32,6 @@ import numpy as np
 from models.errors import LearningError
 from models.jsonable import fields_json
 from models.transition import TransitionModel
-from planner.learning import _kernels as K
 from planner.learning.projection import all_subsets, blocks_for, eq6
 from planner.learning.qlearning import QLearningOptions, compile_problem, initial_table, learned_model, seed_state
 
@@ -127,6 +126,8 @@ def online_reduction(model: TransitionModel, options: OnlineOptions | None = Non
         Optimal cost-to-go for the ``optimal`` verdict; default: solved from ``model``.
     engine : {"auto", "numba", "python"}
     """
+    from planner.learning import _kernels as K  # numba: imported where a kernel is called
+
     options = OnlineOptions() if options is None else options
     if J_star is None:
         from planner.learning.qlearning import optimal_reference

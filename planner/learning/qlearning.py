@@ -57,7 +57,6 @@ from models.errors import LearningError, ModelError
 from models.jsonable import fields_json
 from models.solvers import solve
 from models.transition import TransitionModel, discount_text
-from planner.learning import _kernels as K
 from planner.learning.projection import Blocks, blocks_for, eq6
 
 __all__ = ["QLearningOptions", "CheckOutcome", "QLearningResult", "OptimalReference", "optimal_reference",
@@ -372,6 +371,8 @@ def initial_table(problem: CompiledProblem) -> np.ndarray:
 
 def run_compiled(problem: CompiledProblem, rng_state: int, *, engine: str = "auto") -> QLearningResult:
     """One run from a 64-bit random state; ``engine`` is ``"numba"``, ``"python"`` or ``"auto"``."""
+    from planner.learning import _kernels as K  # numba: imported where a kernel is called
+
     o = problem.options
     Q = initial_table(problem)
     crit = K.CRIT_POLICY if o.criterion == "policy" else K.CRIT_VALUE
