@@ -8,6 +8,7 @@ from models.errors import StmplanError
 from planner.api import Planner
 from planner.commands import COMMANDS
 from planner.figures_learning import plot_fig3
+from planner.learning.study import LearningStudyOptions, learning_study
 from planner.paper.stages import scara_figures
 
 __all__ = ["register", "run"]
@@ -45,8 +46,6 @@ def run(args) -> int:
                 print(f"{name}: planned {res[name]['plan'].steps} steps, executed in Drake {ex.steps} steps "
                       f"({ex.reason})")
     if "fig3" in names:
-        from planner.learning.study import LearningStudyOptions, learning_study
-
         study = learning_study(LearningStudyOptions(runs=args.maze_runs, seed=args.seed))
         written.append(plot_fig3(study, out / "fig3_maze_qlearning.png"))
     for p in written:

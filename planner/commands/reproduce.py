@@ -6,6 +6,7 @@ from pathlib import Path
 
 from models.errors import StmplanError
 from planner.commands import COMMANDS
+from planner.paper.pipeline import ReproduceOptions, run_reproduce
 
 __all__ = ["register", "run"]
 
@@ -30,7 +31,6 @@ def register(subparsers, argv=()) -> None:
 
 
 def run(args) -> int:
-    from planner.paper.pipeline import ReproduceOptions, run_reproduce
 
     for name in ("workers", "maze_runs", "scara_runs"):
         v = getattr(args, name)

@@ -19,6 +19,8 @@ from models.io import load_model
 from models.scara.figures import plot_scara_study
 from planner.commands import COMMANDS
 from planner.figures_learning import plot_fig3, plot_ratio_vs_n
+from planner.learning.qlearning import QLearningOptions
+from planner.learning.study import LearningStudyOptions, learning_study, maze_vi_study
 from planner.paper.scara_study import ScaraNStudyOptions, ScaraStudyOptions, scara_n_study, scara_study
 
 __all__ = ["register", "run_maze", "run_maze_vi", "run_scara", "run_scara_n"]
@@ -100,8 +102,6 @@ def register(subparsers, argv=()) -> None:
 
 def run_maze(args) -> int:
     """Run the paired study and print it."""
-    from planner.learning.qlearning import QLearningOptions
-    from planner.learning.study import LearningStudyOptions, learning_study
 
     q = QLearningOptions(epsilon=args.epsilon, criterion=args.criterion, tol=args.tol, hold=args.hold,
                          max_episodes=args.max_episodes)
@@ -192,7 +192,6 @@ def _median(xs) -> str:
 
 def run_maze_vi(args) -> int:
     """Count value-iteration backups and print them."""
-    from planner.learning.study import maze_vi_study
 
     if args.orders < 1:
         raise StmplanError(f"--orders must be >= 1, got {args.orders}")

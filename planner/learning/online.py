@@ -33,7 +33,15 @@ from models.errors import LearningError
 from models.jsonable import fields_json
 from models.transition import TransitionModel
 from planner.learning.projection import all_subsets, blocks_for, eq6
-from planner.learning.qlearning import QLearningOptions, compile_problem, initial_table, learned_model, seed_state
+from planner.learning.qlearning import (
+    OptimalReference,
+    QLearningOptions,
+    compile_problem,
+    initial_table,
+    learned_model,
+    optimal_reference,
+    seed_state,
+)
 
 __all__ = ["OnlineOptions", "Candidate", "OnlineResult", "online_reduction"]
 
@@ -130,12 +138,8 @@ def online_reduction(model: TransitionModel, options: OnlineOptions | None = Non
 
     options = OnlineOptions() if options is None else options
     if J_star is None:
-        from planner.learning.qlearning import optimal_reference
-
         ref = optimal_reference(learned_model(model, options.q))
     else:
-        from planner.learning.qlearning import OptimalReference
-
         J_star = np.asarray(J_star, dtype=float)
         ref = OptimalReference(J_star, np.zeros((model.n_states, model.n_actions), dtype=bool),
                                np.full(model.n_states, -1, dtype=np.int64))

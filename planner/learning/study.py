@@ -27,6 +27,7 @@ from models.errors import LearningError
 from models.maze import paper_maze
 from models.solvers import ValueIterationOptions, value_iteration
 from models.transition import TransitionModel
+from planner.learning.model_based import ModelLearnerOptions, model_chunk
 from planner.learning.qlearning import (
     CompiledProblem,
     OptimalReference,
@@ -210,8 +211,6 @@ def learning_study(options: LearningStudyOptions | None = None, model: Transitio
             full = [r[0][0] for r in rows]
             red = [r[1][0] for r in rows]
     else:
-        from planner.learning.model_based import ModelLearnerOptions, model_chunk
-
         mopt = ModelLearnerOptions(epsilon=options.q.epsilon, criterion=options.q.criterion, tol=options.q.tol,
                                    hold=options.q.hold, max_episodes=options.q.max_episodes,
                                    max_steps=options.q.max_steps)

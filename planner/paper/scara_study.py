@@ -28,6 +28,8 @@ from models.errors import ModelError
 from models.scara.config import ScaraConfig, with_alpha_levels
 from models.scara.extract import cached_model
 from models.transition import TransitionModel
+from planner.learning.qlearning import QLearningOptions
+from planner.learning.study import LearningStudyOptions, learning_study
 from reduction import search
 
 __all__ = ["ScaraStudyOptions", "ScaraStudyResult", "scara_study", "ScaraNStudyOptions", "ScaraNStudyResult",
@@ -131,8 +133,6 @@ def scara_study(model: TransitionModel, options: ScaraStudyOptions | None = None
         The extracted SCARA model (any model with the ``keep`` coordinates works).
     options : ScaraStudyOptions, optional
     """
-    from planner.learning.qlearning import QLearningOptions
-    from planner.learning.study import LearningStudyOptions, learning_study
 
     o = options or ScaraStudyOptions()
     for name in o.keep:
