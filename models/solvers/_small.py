@@ -55,7 +55,15 @@ import numpy as np
 from models.solvers._core import SMALL_MAX_ROWS as MAX_ROWS
 from models.solvers._core import SMALL_MAX_STATES as MAX_STATES
 from models.solvers._core import discount_rows
-from models.solvers._ssp_kernels import compact_rows, descending_policy, greedy, prob1e, reverse_entries
+from models.solvers._ssp_kernels import (
+    cheap_rows,
+    compact_rows,
+    descending_policy,
+    prob1e,
+    progress_policy,
+    q_and_residual,
+    reverse_entries,
+)
 from models.solvers.graph import GraphOptions
 from models.solvers.mpi import ModifiedPolicyIterationOptions
 from models.solvers.result import SolveResult, SolveStats
@@ -198,6 +206,19 @@ def _improve(indptr, indices, data, c, m, allowed, self_loop, work, mu, J, impro
 
 
 @nb.njit(cache=True, nogil=True)
+def _greedy(gptr, cptr, cidx, cdat, ccost, cact, qstate, terminal, m, J, Q, qmin, disc, tie_rtol, rptr, rrow, policy,
+            leave):
+    """``Q``, ``qmin`` and ``policy``, the greedy policy of ``J`` with the engine's tie rule (``q_and_residual``,
+    then ``progress_policy`` when zero-cost cycles are possible); returns the Bellman residual."""
+    tied = np.empty(ccost.size, dtype=np.bool_)
+    res, top, n_term = q_and_residual(gptr, cptr, cidx, cdat, ccost, cact, terminal, m, J, Q, qmin, disc, tie_rtol,
+                                      policy, tied)
+    if cheap_rows(ccost, tie_rtol * (1.0 + top)) > m * n_term:
+        progress_policy(gptr, cptr, cidx, cact, qstate, terminal, m, tied, rptr, rrow, policy, leave)
+    return res
+
+
+@nb.njit(cache=True, nogil=True)
 def _grouped(grow, c, disc, leave):
     """``c``, ``disc`` and ``leave`` (per model row; the last two of length 0 if undiscounted) per grouped row."""
     cc = np.empty(grow.size)
@@ -290,15 +311,15 @@ def _small_kernel(indptr, indices, data, cost, terminal, enabled, improve_rtol, 
     if status == _OK and k > 0 and not _policy_proper(rptr, rrow, grow, m, terminal, work, mu, seen, queue, leave):
         status = _IMPROPER
     qmin = np.empty(n)
-    residual = greedy(gptr, cptr, indices, data, cc, cact, qstate, terminal, m, J, Q, qmin, cd, tie_rtol, rptr, rrow,
-                      policy, cl)
+    residual = _greedy(gptr, cptr, indices, data, cc, cact, qstate, terminal, m, J, Q, qmin, cd, tie_rtol, rptr, rrow,
+                       policy, cl)
     if status == _OK and not residual <= tol:
         status = _NOT_CONVERGED
     return evaluations, backups, residual, status
 
 
 @nb.njit(cache=True, nogil=True)
-def _graph_kernel(indptr, indices, cost, terminal, enabled, tie_rtol, J, Q, policy, hopeless):
+def _graph_kernel(indptr, indices, data, cost, terminal, enabled, tie_rtol, J, Q, policy, hopeless):
     """Dijkstra from the terminal set into ``J`` (``d[j] + w`` as scipy's), then ``Q``, ``policy``, ``hopeless``.
 
     Array-based Dijkstra (``O(n^2)``, no heap: the models are small); the relaxations are scipy's, so the
@@ -334,8 +355,10 @@ def _graph_kernel(indptr, indices, cost, terminal, enabled, tie_rtol, J, Q, poli
         hopeless[i] = not J[i] < np.inf
     qmin = np.empty(n)
     # Dijkstra's J[i] is J[j] + cost exactly, the same float as Q's: min_u Q = J.
-    greedy(gptr, cptr, indices, np.ones(indptr[nrows]), c[grow], cact, qstate, terminal, m, J, Q, qmin, _NO_DISC,
-           tie_rtol, rptr, rrow, policy, _NO_LEAVE)
+    # (data: a deterministic model's probabilities are all 1; the empty arrays made here, not global constants,
+    # which numba would type read-only: the same specialisation of greedy as every other caller's)
+    _greedy(gptr, cptr, indices, data, c[grow], cact, qstate, terminal, m, J, Q, qmin, np.empty(0), tie_rtol, rptr,
+            rrow, policy, np.empty(0, dtype=np.bool_))
 
 
 def solve_small(model: TransitionModel, opts: ModifiedPolicyIterationOptions | None = None) -> SolveResult | None:
@@ -378,7 +401,7 @@ def solve_small(model: TransitionModel, opts: ModifiedPolicyIterationOptions | N
     disc = discount_rows(model)
     evaluations, backups, residual, status = _small_kernel(
         P.indptr, P.indices, P.data, cost, model.terminal, model.enabled, opts.improve_rtol, opts.tie_rtol,
-        opts.tol, opts.max_rounds, J, Q, policy, hopeless, _NO_DISC if disc is None else disc,
+        opts.tol, opts.max_rounds, J, Q, policy, hopeless, _NO_DISC if disc is None else disc.copy(),  # writable
         _NO_LEAVE if disc is None else disc < 1.0)
     if status != _OK:
         return None
@@ -420,7 +443,8 @@ def solve_small_graph(model: TransitionModel, opts: GraphOptions | None = None) 
     P = model.P
     J, Q = np.empty(n), np.empty((n, m))
     policy, hopeless = np.empty(n, dtype=np.int64), np.empty(n, dtype=bool)
-    _graph_kernel(P.indptr, P.indices, cost, model.terminal, model.enabled, opts.tie_rtol, J, Q, policy, hopeless)
+    _graph_kernel(P.indptr, P.indices, P.data, cost, model.terminal, model.enabled, opts.tie_rtol, J, Q, policy,
+                  hopeless)
     stats = _frozen(SolveStats, {"iterations": 1, "backups": 0, "seconds": time.perf_counter() - t0,
                                  "residual": 0.0, "converged": True})
     return _frozen(SolveResult, {"J": J, "policy": policy, "Q": Q, "method": "graph", "stats": stats,

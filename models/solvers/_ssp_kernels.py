@@ -26,7 +26,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-_OPTS = dict(cache=True, nogil=True, boundscheck=False)
+_OPTS = dict(cache=True, nogil=True, boundscheck=False, error_model="numpy")
 
 
 @nb.njit(**_OPTS)
@@ -87,26 +87,6 @@ def reverse_entries(cptr, cidx, n, rrow):
 
 
 @nb.njit(**_OPTS)
-def _bfs_from(rptr, rrow, qstate, m, row_ok, live, order, level, head, k):
-    """Breadth-first search over reversed ``row_ok`` entries from ``order[head:k]``; returns the new ``k``."""
-    ident = qstate.size == 0
-    while head < k:
-        j = order[head]
-        head += 1
-        lj = level[j] + 1
-        for e in range(rptr[j], rptr[j + 1]):
-            q = rrow[e]
-            if row_ok[q]:
-                i = q // m if ident else qstate[q]
-                if not live[i]:
-                    live[i] = True
-                    level[i] = lj
-                    order[k] = i
-                    k += 1
-    return k
-
-
-@nb.njit(**_OPTS)
 def _backward_bfs(rptr, rrow, qstate, m, terminal, row_ok, live, order, level, leave):
     """BFS from the terminal set over reversed entries of rows with ``row_ok``; fills ``live``, ``order``, ``level``.
 
@@ -128,19 +108,31 @@ def _backward_bfs(rptr, rrow, qstate, m, terminal, row_ok, live, order, level, l
             level[i] = 0
             order[k] = i
             k += 1
-    k = _bfs_from(rptr, rrow, qstate, m, row_ok, live, order, level, 0, k)
-    if leave.size:
-        top = level[order[k - 1]] + 1 if k > 0 else 1
-        head = k
-        for q in range(leave.size):
-            if leave[q] and row_ok[q]:
-                i = q // m if ident else qstate[q]
-                if not live[i]:
-                    live[i] = True
-                    level[i] = top
-                    order[k] = i
-                    k += 1
-        k = _bfs_from(rptr, rrow, qstate, m, row_ok, live, order, level, head, k)
+    head = 0
+    for phase in range(2 if leave.size else 1):
+        if phase == 1:  # the states with a leaving row not found yet, one level above the last
+            top = level[order[k - 1]] + 1 if k > 0 else 1
+            for q in range(leave.size):
+                if leave[q] and row_ok[q]:
+                    i = q // m if ident else qstate[q]
+                    if not live[i]:
+                        live[i] = True
+                        level[i] = top
+                        order[k] = i
+                        k += 1
+        while head < k:  # breadth-first over reversed row_ok entries
+            j = order[head]
+            head += 1
+            lj = level[j] + 1
+            for e in range(rptr[j], rptr[j + 1]):
+                q = rrow[e]
+                if row_ok[q]:
+                    i = q // m if ident else qstate[q]
+                    if not live[i]:
+                        live[i] = True
+                        level[i] = lj
+                        order[k] = i
+                        k += 1
     return k
 
 
@@ -220,40 +212,9 @@ def descending_policy(gptr, cptr, cidx, cdat, ccost, cact, allowed, live, termin
 
 
 @nb.njit(**_OPTS)
-def work_rows(gptr, cptr, cidx, cdat, ccost, cact, m, allowed, work, new_id, level, terminal, disc, ell_slack):
-    """The work states' allowed rows in sweep order, columns renumbered, self loops solved for, terminal columns
-    dropped; and a proper start policy.
-
-    Rows of the grouped matrix (:func:`compact_rows`), ``allowed`` per row. ``work[s]`` is the work state
-    at sweep position ``s`` and ``new_id`` its inverse (-1 for the others: terminal states, whose
-    value is 0; non-live states never appear in allowed rows). Row ``q`` of state ``s`` holds
-    ``Q(s, wact[q]) = wcost[q] + sum_e wdat[e] * J[widx[e]]`` over the other work states, the
-    self-loop probability ``d`` solved for (cost and probabilities scaled by ``1 / (1 - d)``), so
-    that a Gauss-Seidel backup is exact in ``J(s)``. Pure self loops (``d >= 1``: never strictly
-    better than another action) are left out. ``disc`` (length 0 if none): the rows of a
-    discounted model's SSP form, whose stop state is terminal.
-
-    The start policy ``mu`` (a work row per state) is :func:`descending_policy`'s: per state the
-    row with the best ``cost / P(one hop closer)`` (``level``: hops to the terminal set; with
-    ``disc`` the stop state is closer too, ``P = d P(closer) + 1 - d``). Every state moves with
-    positive probability to a lower level and never leaves the live set: a proper policy.
-
-    The model is read in its own state order (sequential memory) in two passes, counts then
-    rows, each state's rows written at its sweep position (measured faster than reading in sweep
-    order on PRISM imports and mazes alike). ELL layout (every row padded to the
-    widest, padding: probability 0 on the row's own state; ``wptr[q] = q * width``) unless that
-    costs more than ``ell_slack`` times the entries plus one per row. Returns ``sptr, wact, wptr,
-    widx, wdat, wcost, wexit, mu`` (``wexit[q]``: the row enters the terminal set or the stop
-    state), the band (the largest ``|j - s|`` over the entries) and ``width`` (0: CSR).
-    """
-    sptr, ent0, width = _work_counts(gptr, cptr, cidx, cdat, allowed, work, new_id, terminal, disc, ell_slack)
-    return _fill_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, terminal, disc, sptr, ent0,
-                      width)
-
-
-@nb.njit(**_OPTS)
-def _work_counts(gptr, cptr, cidx, cdat, allowed, work, new_id, terminal, disc, ell_slack):
-    """Pass 1 of :func:`work_rows`: each work state's first row and entry in sweep order, and the ELL width (0: CSR)."""
+def work_counts(gptr, cptr, cidx, cdat, allowed, work, new_id, terminal, disc, ell_slack):
+    """Pass 1 of the work rows (:func:`work_rows`): each work state's first row and entry in sweep order, and the
+    ELL width (0: CSR)."""
     n = new_id.size
     k = work.size
     discounted = disc.size > 0
@@ -294,6 +255,8 @@ def _work_counts(gptr, cptr, cidx, cdat, allowed, work, new_id, terminal, disc, 
         ent0[s + 1] = ent0[s] + n_ents[i]
     nq = sptr[k]
     # ELL (every row padded to the widest: fixed trip counts) unless the padding would cost much memory.
+    if widest == 3:  # padded to a fixed width (FIXED_WIDTHS): unrolled sweeps beat the loop of three
+        widest = 4
     width = widest if widest > 0 and widest * nq <= ell_slack * ent0[k] + nq else 0
     if width > 0:
         for s in range(k + 1):
@@ -302,8 +265,33 @@ def _work_counts(gptr, cptr, cidx, cdat, allowed, work, new_id, terminal, disc, 
 
 
 @nb.njit(**_OPTS)
-def _fill_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, terminal, disc, sptr, ent0, width):
-    """Pass 2 of :func:`work_rows`: the rows, at the positions :func:`_work_counts` gave."""
+def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, terminal, disc, sptr, ent0, width):
+    """The work states' allowed rows in sweep order, columns renumbered, self loops solved for, terminal columns
+    dropped; and a proper start policy.
+
+    Rows of the grouped matrix (:func:`compact_rows`), ``allowed`` per row. ``work[s]`` is the work state
+    at sweep position ``s`` and ``new_id`` its inverse (-1 for the others: terminal states, whose
+    value is 0; non-live states never appear in allowed rows). Row ``q`` of state ``s`` holds
+    ``Q(s, wact[q]) = wcost[q] + sum_e wdat[e] * J[widx[e]]`` over the other work states, the
+    self-loop probability ``d`` solved for (cost and probabilities scaled by ``1 / (1 - d)``), so
+    that a Gauss-Seidel backup is exact in ``J(s)``. Pure self loops (``d >= 1``: never strictly
+    better than another action) are left out. ``disc`` (length 0 if none): the rows of a
+    discounted model's SSP form, whose stop state is terminal.
+
+    The start policy ``mu`` (a work row per state) is :func:`descending_policy`'s: per state the
+    row with the best ``cost / P(one hop closer)`` (``level``: hops to the terminal set; with
+    ``disc`` the stop state is closer too, ``P = d P(closer) + 1 - d``). Every state moves with
+    positive probability to a lower level and never leaves the live set: a proper policy.
+
+    Pass 2, after :func:`work_counts` (``sptr``, ``ent0``, ``width``). The model is read in its own state order (sequential memory) in two passes, counts then
+    rows, each state's rows written at its sweep position (measured faster than reading in sweep
+    order on PRISM imports and mazes alike). ELL layout (every row padded to the
+    widest, padding: probability 0 on the row's own state; ``wptr[q] = q * width``) unless that
+    costs more than ``ell_slack`` times the entries plus one per row. Returns ``sptr, wact, wptr,
+    widx, wdat, wcost, wexit, mu`` (``wexit[q]``: the row enters the terminal set or the stop
+    state), the band (the largest ``|j - s|`` over the entries) and ``width`` (0: CSR).
+    """
+
     n = new_id.size
     k = sptr.size - 1
     nq = sptr[k]
@@ -378,7 +366,7 @@ def _fill_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, term
             wcost[q] = ccost[r] * sc
             wexit[q] = exits
             q += 1
-    return sptr, wact, wptr, widx, wdat, wcost, wexit, mu, band, width
+    return sptr, wact, wptr, widx, wdat, wcost, wexit, mu, band
 
 
 @nb.njit(**_OPTS)
@@ -777,112 +765,213 @@ def policy_rows(wptr, widx, wdat, wcost, mu, lo, hi, width):
     return pptr, pidx, pdat, g, width
 
 
-@nb.njit(**_OPTS)
-def _dot(acc, dat, idx, J, base, width):
-    """``acc + sum_w dat[base + w] * J[idx[base + w]]`` in the engine's two-chain order (module docstring).
-
-    Inlined into the ELL kernels with a literal ``width`` (1-4, see :data:`FIXED_WIDTHS`), which the
-    compiler unrolls (measured 1.7x faster sweeps than one loop with the width tested per row).
-    """
-    if width == 1:
-        return acc + dat[base] * J[idx[base]]
-    if width == 2:
-        acc += dat[base] * J[idx[base]]
-        return acc + dat[base + 1] * J[idx[base + 1]]
-    if width == 3:
-        acc += dat[base] * J[idx[base]]
-        acc2 = dat[base + 1] * J[idx[base + 1]]
-        acc += dat[base + 2] * J[idx[base + 2]]
-        return acc + acc2
-    if width == 4:
-        acc += dat[base] * J[idx[base]]
-        acc2 = dat[base + 1] * J[idx[base + 1]]
-        acc += dat[base + 2] * J[idx[base + 2]]
-        acc2 += dat[base + 3] * J[idx[base + 3]]
-        return acc + acc2
-    acc += dat[base] * J[idx[base]]
-    acc2 = dat[base + 1] * J[idx[base + 1]]
-    for w in range(2, width - 1, 2):
-        acc += dat[base + w] * J[idx[base + w]]
-        acc2 += dat[base + w + 1] * J[idx[base + w + 1]]
-    if width % 2:
-        acc += dat[base + width - 1] * J[idx[base + width - 1]]
-    return acc + acc2
-
-
-#: ELL widths with their own compiled copy of each sweep (wider rows use a loop of the same sum order).
-FIXED_WIDTHS = (1, 2, 3, 4)
-
-
-@nb.njit(**_OPTS)
-def _bellman_ell(sptr, widx, wdat, wcost, width, J, mu, improve_rtol, lo, hi, pidx, pdat, g):
-    """:func:`bellman_sweep_ell` for one ``width`` (a literal of :data:`FIXED_WIDTHS`: :func:`_dot` unrolls)."""
-    change = 0.0
-    switches = 0
-    for s in range(lo, hi):
-        best = np.inf
-        bq = -1
-        qcur = np.inf
-        cur = mu[s]
-        for q in range(sptr[s], sptr[s + 1]):
-            acc = _dot(wcost[q], wdat, widx, J, q * width, width)
-            if q == cur:
-                qcur = acc
-            if acc < best:
-                best = acc
-                bq = q
-        if bq != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
-            mu[s] = bq
-            switches += 1
-            t = s - lo
-            g[t] = wcost[bq]
-            for w in range(width):
-                pidx[t * width + w] = widx[bq * width + w]
-                pdat[t * width + w] = wdat[bq * width + w]
-        d = abs(best - J[s])
-        if d > change:
-            change = d
-        J[s] = best
-    return change, switches
+#: ELL widths whose loops are written out (rows of 1-4 entries are padded to the next, see :func:`work_rows`; wider rows
+#: run a loop of the same sum order). Each width is a loop of its own in one function: numba compiles it once.
+FIXED_WIDTHS = (1, 2, 4)
 
 
 @nb.njit(**_OPTS)
 def bellman_sweep_ell(sptr, widx, wdat, wcost, width, J, mu, improve_rtol, lo, hi, pidx, pdat, g):
-    """:func:`bellman_sweep` on ELL work rows; the policy's ELL rows over ``lo:hi`` (``pidx``, ``pdat``,
-    ``g``, from :func:`policy_rows`) follow every switch in place."""
-    if width == 1:
-        return _bellman_ell(sptr, widx, wdat, wcost, 1, J, mu, improve_rtol, lo, hi, pidx, pdat, g)
-    if width == 2:
-        return _bellman_ell(sptr, widx, wdat, wcost, 2, J, mu, improve_rtol, lo, hi, pidx, pdat, g)
-    if width == 3:
-        return _bellman_ell(sptr, widx, wdat, wcost, 3, J, mu, improve_rtol, lo, hi, pidx, pdat, g)
+    """:func:`bellman_sweep` on ELL work rows (``width`` entries each); the policy's ELL rows over ``lo:hi``
+    (``pidx``, ``pdat``, ``g``, from :func:`policy_rows`) follow every switch in place.
+
+    The row sums of :data:`FIXED_WIDTHS` are written out, no inner loop (measured 1.7x faster sweeps than one
+    loop with the width a variable); the engine's two-chain sum order throughout.
+    """
+    change = 0.0
+    switches = 0
     if width == 4:
-        return _bellman_ell(sptr, widx, wdat, wcost, 4, J, mu, improve_rtol, lo, hi, pidx, pdat, g)
-    return _bellman_ell(sptr, widx, wdat, wcost, width, J, mu, improve_rtol, lo, hi, pidx, pdat, g)
+        for s in range(lo, hi):
+            best = np.inf
+            bq = -1
+            qcur = np.inf
+            cur = mu[s]
+            for q in range(sptr[s], sptr[s + 1]):
+                b = q * 4
+                acc = wcost[q]
+                acc += wdat[b] * J[widx[b]]
+                acc2 = wdat[b + 1] * J[widx[b + 1]]
+                acc += wdat[b + 2] * J[widx[b + 2]]
+                acc2 += wdat[b + 3] * J[widx[b + 3]]
+                acc += acc2
+                if q == cur:
+                    qcur = acc
+                if acc < best:
+                    best = acc
+                    bq = q
+            if bq != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
+                mu[s] = bq
+                switches += 1
+                t = s - lo
+                g[t] = wcost[bq]
+                for w in range(4):
+                    pidx[t * 4 + w] = widx[bq * 4 + w]
+                    pdat[t * 4 + w] = wdat[bq * 4 + w]
+            d = abs(best - J[s])
+            if d > change:
+                change = d
+            J[s] = best
+    elif width == 2:
+        for s in range(lo, hi):
+            best = np.inf
+            bq = -1
+            qcur = np.inf
+            cur = mu[s]
+            for q in range(sptr[s], sptr[s + 1]):
+                b = q * 2
+                acc = wcost[q]
+                acc += wdat[b] * J[widx[b]]
+                acc2 = wdat[b + 1] * J[widx[b + 1]]
+                acc += acc2
+                if q == cur:
+                    qcur = acc
+                if acc < best:
+                    best = acc
+                    bq = q
+            if bq != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
+                mu[s] = bq
+                switches += 1
+                t = s - lo
+                g[t] = wcost[bq]
+                for w in range(2):
+                    pidx[t * 2 + w] = widx[bq * 2 + w]
+                    pdat[t * 2 + w] = wdat[bq * 2 + w]
+            d = abs(best - J[s])
+            if d > change:
+                change = d
+            J[s] = best
+    elif width == 1:
+        for s in range(lo, hi):
+            best = np.inf
+            bq = -1
+            qcur = np.inf
+            cur = mu[s]
+            for q in range(sptr[s], sptr[s + 1]):
+                b = q * 1
+                acc = wcost[q]
+                acc += wdat[b] * J[widx[b]]
+                if q == cur:
+                    qcur = acc
+                if acc < best:
+                    best = acc
+                    bq = q
+            if bq != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
+                mu[s] = bq
+                switches += 1
+                t = s - lo
+                g[t] = wcost[bq]
+                for w in range(1):
+                    pidx[t * 1 + w] = widx[bq * 1 + w]
+                    pdat[t * 1 + w] = wdat[bq * 1 + w]
+            d = abs(best - J[s])
+            if d > change:
+                change = d
+            J[s] = best
+    else:
+        for s in range(lo, hi):
+            best = np.inf
+            bq = -1
+            qcur = np.inf
+            cur = mu[s]
+            for q in range(sptr[s], sptr[s + 1]):
+                b = q * width
+                acc = wcost[q] + wdat[b] * J[widx[b]]
+                acc2 = wdat[b + 1] * J[widx[b + 1]]
+                for w in range(2, width - 1, 2):
+                    acc += wdat[b + w] * J[widx[b + w]]
+                    acc2 += wdat[b + w + 1] * J[widx[b + w + 1]]
+                if width % 2:
+                    acc += wdat[b + width - 1] * J[widx[b + width - 1]]
+                acc += acc2
+                if q == cur:
+                    qcur = acc
+                if acc < best:
+                    best = acc
+                    bq = q
+            if bq != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
+                mu[s] = bq
+                switches += 1
+                t = s - lo
+                g[t] = wcost[bq]
+                for w in range(width):
+                    pidx[t * width + w] = widx[bq * width + w]
+                    pdat[t * width + w] = wdat[bq * width + w]
+            d = abs(best - J[s])
+            if d > change:
+                change = d
+            J[s] = best
+    return change, switches
 
 
 @nb.njit(**_OPTS)
 def _policy_block(pidx, pdat, g, width, J, lo, a, z, c, omega):
     """One SOR pass (``omega = 1``: Gauss-Seidel) of ``J = g + P_mu J`` over the ELL policy rows ``a:z`` (state
-    ``lo + a`` ...); returns the max |change| and ``c``, whichever is larger. ``width`` a literal of
-    :data:`FIXED_WIDTHS` (:func:`_dot` unrolls) or any wider one."""
-    if omega == 1.0:
+    ``lo + a`` ...); returns the max |change| and ``c``, whichever is larger. The row sums of
+    :data:`FIXED_WIDTHS` written out (see :func:`bellman_sweep_ell`)."""
+    if width == 4 and omega == 1.0:
         for t in range(a, z):
-            acc = _dot(g[t], pdat, pidx, J, t * width, width)
+            b = t * 4
+            acc = g[t]
+            acc += pdat[b] * J[pidx[b]]
+            acc2 = pdat[b + 1] * J[pidx[b + 1]]
+            acc += pdat[b + 2] * J[pidx[b + 2]]
+            acc2 += pdat[b + 3] * J[pidx[b + 3]]
+            acc += acc2
             s = lo + t
             d = abs(acc - J[s])
             J[s] = acc
             if d > c:
                 c = d
-        return c
-    for t in range(a, z):
-        acc = _dot(g[t], pdat, pidx, J, t * width, width)
-        s = lo + t
-        d = omega * (acc - J[s])
-        J[s] += d
-        d = abs(d)
-        if d > c:
-            c = d
+    elif width == 2 and omega == 1.0:
+        for t in range(a, z):
+            b = t * 2
+            acc = g[t]
+            acc += pdat[b] * J[pidx[b]]
+            acc2 = pdat[b + 1] * J[pidx[b + 1]]
+            acc += acc2
+            s = lo + t
+            d = abs(acc - J[s])
+            J[s] = acc
+            if d > c:
+                c = d
+    elif width == 1 and omega == 1.0:
+        for t in range(a, z):
+            b = t * 1
+            acc = g[t]
+            acc += pdat[b] * J[pidx[b]]
+            s = lo + t
+            d = abs(acc - J[s])
+            J[s] = acc
+            if d > c:
+                c = d
+    elif width == 1:
+        for t in range(a, z):
+            b = t * 1
+            acc = g[t]
+            acc += pdat[b] * J[pidx[b]]
+            s = lo + t
+            d = omega * (acc - J[s])
+            J[s] += d
+            d = abs(d)
+            if d > c:
+                c = d
+    else:  # over-relaxed, or wider rows (width >= 2)
+        for t in range(a, z):
+            b = t * width
+            acc = g[t] + pdat[b] * J[pidx[b]]
+            acc2 = pdat[b + 1] * J[pidx[b + 1]]
+            for w in range(2, width - 1, 2):
+                acc += pdat[b + w] * J[pidx[b + w]]
+                acc2 += pdat[b + w + 1] * J[pidx[b + w + 1]]
+            if width % 2:
+                acc += pdat[b + width - 1] * J[pidx[b + width - 1]]
+            acc += acc2
+            s = lo + t
+            d = omega * (acc - J[s])
+            J[s] += d
+            d = abs(d)
+            if d > c:
+                c = d
     return c
 
 
@@ -915,8 +1004,16 @@ def _csr_block(pptr, pidx, pdat, g, J, lo, a, z, c, omega):
 
 
 @nb.njit(**_OPTS)
-def _sweeps(pptr, pidx, pdat, g, width, J, lo, n_sweeps, tol, omega, block, depth):
-    """:func:`policy_sweeps` for one ``width`` (0: CSR rows)."""
+def policy_sweeps(pptr, pidx, pdat, g, width, J, lo, n_sweeps, tol, omega, block, depth):
+    """Up to ``n_sweeps`` SOR sweeps of ``J = g + P_mu J`` over states ``lo:lo + g.size``, pipelined.
+
+    ``depth`` sweeps run together over blocks of ``block`` states, sweep ``t + 1`` one block
+    behind sweep ``t``; with ``block`` greater than the band (:func:`work_rows`), every update
+    reads exactly the values a plain Gauss-Seidel sweep would read, so the result is the same, but
+    the rows are read from memory once per ``depth`` sweeps (``block < 1``: plain sweeps). Stops
+    after the group of sweeps in which a sweep's change was <= ``tol``. Returns (sweeps, last
+    max change). ``width`` 0: CSR rows.
+    """
     k = g.size
     if block >= k or block < 1:
         block = max(k, 1)
@@ -949,28 +1046,6 @@ def _sweeps(pptr, pidx, pdat, g, width, J, lo, n_sweeps, tol, omega, block, dept
         if stop:
             break
     return done, last
-
-
-@nb.njit(**_OPTS)
-def policy_sweeps(pptr, pidx, pdat, g, width, J, lo, n_sweeps, tol, omega, block, depth):
-    """Up to ``n_sweeps`` SOR sweeps of ``J = g + P_mu J`` over states ``lo:lo + g.size``, pipelined.
-
-    ``depth`` sweeps run together over blocks of ``block`` states, sweep ``t + 1`` one block
-    behind sweep ``t``; with ``block`` greater than the band (:func:`work_rows`), every update
-    reads exactly the values a plain Gauss-Seidel sweep would read, so the result is the same, but
-    the rows are read from memory once per ``depth`` sweeps (``block < 1``: plain sweeps). Stops
-    after the group of sweeps in which a sweep's change was <= ``tol``. Returns (sweeps, last
-    max change).
-    """
-    if width == 1:
-        return _sweeps(pptr, pidx, pdat, g, 1, J, lo, n_sweeps, tol, omega, block, depth)
-    if width == 2:
-        return _sweeps(pptr, pidx, pdat, g, 2, J, lo, n_sweeps, tol, omega, block, depth)
-    if width == 3:
-        return _sweeps(pptr, pidx, pdat, g, 3, J, lo, n_sweeps, tol, omega, block, depth)
-    if width == 4:
-        return _sweeps(pptr, pidx, pdat, g, 4, J, lo, n_sweeps, tol, omega, block, depth)
-    return _sweeps(pptr, pidx, pdat, g, width, J, lo, n_sweeps, tol, omega, block, depth)
 
 
 @nb.njit(**_OPTS)
@@ -1108,7 +1183,7 @@ def q_and_residual(gptr, cptr, cidx, cdat, ccost, cact, terminal, m, J, Q, qmin,
     nq = cptr.size - 1
     discounted = disc.size > 0
     ident = cact.size == 0
-    det = ident and cptr[nq] == nq
+    det = nq == n * m and cptr[nq] == nq  # every action enabled, one successor each: q_from_J's gather
     if det:
         for q in range(nq):
             if cptr[q + 1] - cptr[q] != 1:
@@ -1173,25 +1248,6 @@ def cheap_rows(ccost, tol_max):
         if ccost[q] <= tol_max:
             c += 1
     return c
-
-
-@nb.njit(**_OPTS)
-def greedy(gptr, cptr, cidx, cdat, ccost, cact, qstate, terminal, m, J, Q, qmin, disc, tie_rtol, rptr, rrow,
-           policy, leave):
-    """``Q``, ``qmin`` and ``policy`` = the greedy policy of ``J`` with ``greedy_policy_from_q``'s tie rule; returns
-    the Bellman residual (:func:`q_and_residual`).
-
-    Ties: the lowest action index among the actions whose ``Q`` is within ``tie_rtol * (1 + min Q)``
-    of the minimum; when some non-terminal action costs no more than that tolerance (zero-cost
-    cycles possible), the rule of :func:`progress_policy`. ``rptr``, ``rrow``
-    (:func:`reverse_entries`) are read only then.
-    """
-    tied = np.empty(ccost.size, dtype=np.bool_)
-    res, top, n_term = q_and_residual(gptr, cptr, cidx, cdat, ccost, cact, terminal, m, J, Q, qmin, disc, tie_rtol,
-                                      policy, tied)
-    if cheap_rows(ccost, tie_rtol * (1.0 + top)) > m * n_term:
-        progress_policy(gptr, cptr, cidx, cact, qstate, terminal, m, tied, rptr, rrow, policy, leave)
-    return res
 
 
 @nb.njit(**_OPTS)

@@ -177,12 +177,14 @@ class _Grouped:
         n, m = model.n_states, model.n_actions
         cost = np.ascontiguousarray(model.cost, dtype=np.float64).reshape(-1)
         disc = discount_rows(model)  # None: undiscounted; else the rows of the SSP form (as_ssp)
+        # Writable arrays only (copies of the model's read-only ones): numba compiles a kernel once per argument
+        # type, read-only-ness included, and the one-call path of models.solvers._small makes writable ones.
         if model.all_enabled:  # every row non-empty: the identity grouping
             self.gptr = np.arange(n + 1, dtype=np.int64) * m
-            self.cptr = P.indptr.astype(np.int32, copy=False)
+            self.cptr = P.indptr.astype(np.int32)
             self.cact = self.qstate = _NO_INT
-            self.cost = cost
-            self.disc = _NO_FLOAT if disc is None else disc
+            self.cost = cost.copy()
+            self.disc = _NO_FLOAT if disc is None else disc.copy()
         else:
             self.gptr, self.cptr, self.cact, self.qstate, grow = K.compact_rows(P.indptr, n, m)
             self.cost = cost[grow]
@@ -508,8 +510,11 @@ def _prepare(K, model: TransitionModel, P, T: np.ndarray):
     work_ids = order[~T[order]]
     new_id = np.full(n, -1, dtype=np.int32)
     new_id[work_ids] = np.arange(work_ids.size, dtype=np.int32)
-    *rows, mu, band, width = K.work_rows(g.gptr, g.cptr, P.indices, P.data, g.cost, g.cact, m, allowed, work_ids,
-                                         new_id, level, T, g.disc, _ELL_SLACK)
+    sptr, ent0, width = K.work_counts(g.gptr, g.cptr, P.indices, P.data, allowed, work_ids, new_id, T, g.disc,
+                                      _ELL_SLACK)
+    *rows, mu, band = K.work_rows(g.gptr, g.cptr, P.indices, P.data, g.cost, g.cact, allowed, new_id, level, T, g.disc,
+                                  sptr, ent0, width)
+    del sptr, ent0
     # The largest factor below 1 of the rows that can be chosen (the start counts hops discounted by it).
     b = float(np.max(g.disc[allowed], initial=0.0)) if g.disc.size else 1.0
     del new_id, allowed
