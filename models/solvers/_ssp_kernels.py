@@ -255,8 +255,8 @@ def work_counts(gptr, cptr, cidx, cdat, allowed, work, new_id, terminal, disc, e
         ent0[s + 1] = ent0[s] + n_ents[i]
     nq = sptr[k]
     # ELL (every row padded to the widest: fixed trip counts) unless the padding would cost much memory.
-    if widest == 3:  # padded to a fixed width (FIXED_WIDTHS): unrolled sweeps beat the loop of three
-        widest = 4
+    if widest in (1, 3):  # padded to a fixed width (FIXED_WIDTHS): written-out sums beat the loop
+        widest += 1
     width = widest if widest > 0 and widest * nq <= ell_slack * ent0[k] + nq else 0
     if width > 0:
         for s in range(k + 1):
@@ -269,9 +269,8 @@ def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, termi
     """The work states' allowed rows in sweep order, columns renumbered, self loops solved for, terminal columns
     dropped; and a proper start policy.
 
-    Rows of the grouped matrix (:func:`compact_rows`), ``allowed`` per row. ``work[s]`` is the work state
-    at sweep position ``s`` and ``new_id`` its inverse (-1 for the others: terminal states, whose
-    value is 0; non-live states never appear in allowed rows). Row ``q`` of state ``s`` holds
+    Rows of the grouped matrix (:func:`compact_rows`), ``allowed`` per row. ``new_id[j]``: the sweep
+    position of work state ``j`` (-1 for terminal states, whose value is 0). Row ``q`` of state ``s`` holds
     ``Q(s, wact[q]) = wcost[q] + sum_e wdat[e] * J[widx[e]]`` over the other work states, the
     self-loop probability ``d`` solved for (cost and probabilities scaled by ``1 / (1 - d)``), so
     that a Gauss-Seidel backup is exact in ``J(s)``. Pure self loops (``d >= 1``: never strictly
@@ -283,13 +282,12 @@ def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, termi
     ``disc`` the stop state is closer too, ``P = d P(closer) + 1 - d``). Every state moves with
     positive probability to a lower level and never leaves the live set: a proper policy.
 
-    Pass 2, after :func:`work_counts` (``sptr``, ``ent0``, ``width``). The model is read in its own state order (sequential memory) in two passes, counts then
-    rows, each state's rows written at its sweep position (measured faster than reading in sweep
-    order on PRISM imports and mazes alike). ELL layout (every row padded to the
-    widest, padding: probability 0 on the row's own state; ``wptr[q] = q * width``) unless that
-    costs more than ``ell_slack`` times the entries plus one per row. Returns ``sptr, wact, wptr,
-    widx, wdat, wcost, wexit, mu`` (``wexit[q]``: the row enters the terminal set or the stop
-    state), the band (the largest ``|j - s|`` over the entries) and ``width`` (0: CSR).
+    Pass 2, after :func:`work_counts` (``sptr``, ``ent0``, ``width``): the model read in its own state
+    order (sequential memory), each state's rows written at its sweep position (measured faster than
+    reading in sweep order, on PRISM imports and mazes alike); ``width > 0``: ELL rows, padded with
+    probability 0 on the row's own state (``wptr[q] = q * width``). Returns ``sptr, wact, wptr, widx,
+    wdat, wcost, wexit, mu`` (``wexit[q]``: the row enters the terminal set or the stop state) and the
+    band (the largest ``|j - s|`` over the entries).
     """
 
     n = new_id.size
@@ -765,9 +763,19 @@ def policy_rows(wptr, widx, wdat, wcost, mu, lo, hi, width):
     return pptr, pidx, pdat, g, width
 
 
-#: ELL widths whose loops are written out (rows of 1-4 entries are padded to the next, see :func:`work_rows`; wider rows
-#: run a loop of the same sum order). Each width is a loop of its own in one function: numba compiles it once.
-FIXED_WIDTHS = (1, 2, 4)
+#: ELL widths whose loops are written out (rows of 1 or 3 entries at most are padded to the next, see
+#: :func:`work_counts`; wider rows run a loop of the same sum order). Each width is a loop of its own in one
+#: function: numba compiles it once.
+FIXED_WIDTHS = (2, 4)
+
+
+@nb.njit(**_OPTS)
+def _take_row(widx, wdat, wcost, width, q, t, pidx, pdat, g):
+    """Work row ``q`` (ELL, ``width`` entries) as the policy's row ``t`` (a switch: rare, so a call)."""
+    g[t] = wcost[q]
+    for w in range(width):
+        pidx[t * width + w] = widx[q * width + w]
+        pdat[t * width + w] = wdat[q * width + w]
 
 
 @nb.njit(**_OPTS)
@@ -802,11 +810,7 @@ def bellman_sweep_ell(sptr, widx, wdat, wcost, width, J, mu, improve_rtol, lo, h
             if bq != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
                 mu[s] = bq
                 switches += 1
-                t = s - lo
-                g[t] = wcost[bq]
-                for w in range(4):
-                    pidx[t * 4 + w] = widx[bq * 4 + w]
-                    pdat[t * 4 + w] = wdat[bq * 4 + w]
+                _take_row(widx, wdat, wcost, 4, bq, s - lo, pidx, pdat, g)
             d = abs(best - J[s])
             if d > change:
                 change = d
@@ -831,38 +835,7 @@ def bellman_sweep_ell(sptr, widx, wdat, wcost, width, J, mu, improve_rtol, lo, h
             if bq != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
                 mu[s] = bq
                 switches += 1
-                t = s - lo
-                g[t] = wcost[bq]
-                for w in range(2):
-                    pidx[t * 2 + w] = widx[bq * 2 + w]
-                    pdat[t * 2 + w] = wdat[bq * 2 + w]
-            d = abs(best - J[s])
-            if d > change:
-                change = d
-            J[s] = best
-    elif width == 1:
-        for s in range(lo, hi):
-            best = np.inf
-            bq = -1
-            qcur = np.inf
-            cur = mu[s]
-            for q in range(sptr[s], sptr[s + 1]):
-                b = q * 1
-                acc = wcost[q]
-                acc += wdat[b] * J[widx[b]]
-                if q == cur:
-                    qcur = acc
-                if acc < best:
-                    best = acc
-                    bq = q
-            if bq != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
-                mu[s] = bq
-                switches += 1
-                t = s - lo
-                g[t] = wcost[bq]
-                for w in range(1):
-                    pidx[t * 1 + w] = widx[bq * 1 + w]
-                    pdat[t * 1 + w] = wdat[bq * 1 + w]
+                _take_row(widx, wdat, wcost, 2, bq, s - lo, pidx, pdat, g)
             d = abs(best - J[s])
             if d > change:
                 change = d
@@ -891,11 +864,7 @@ def bellman_sweep_ell(sptr, widx, wdat, wcost, width, J, mu, improve_rtol, lo, h
             if bq != cur and best < qcur - improve_rtol * (1.0 + abs(qcur)):
                 mu[s] = bq
                 switches += 1
-                t = s - lo
-                g[t] = wcost[bq]
-                for w in range(width):
-                    pidx[t * width + w] = widx[bq * width + w]
-                    pdat[t * width + w] = wdat[bq * width + w]
+                _take_row(widx, wdat, wcost, width, bq, s - lo, pidx, pdat, g)
             d = abs(best - J[s])
             if d > change:
                 change = d
@@ -932,27 +901,6 @@ def _policy_block(pidx, pdat, g, width, J, lo, a, z, c, omega):
             s = lo + t
             d = abs(acc - J[s])
             J[s] = acc
-            if d > c:
-                c = d
-    elif width == 1 and omega == 1.0:
-        for t in range(a, z):
-            b = t * 1
-            acc = g[t]
-            acc += pdat[b] * J[pidx[b]]
-            s = lo + t
-            d = abs(acc - J[s])
-            J[s] = acc
-            if d > c:
-                c = d
-    elif width == 1:
-        for t in range(a, z):
-            b = t * 1
-            acc = g[t]
-            acc += pdat[b] * J[pidx[b]]
-            s = lo + t
-            d = omega * (acc - J[s])
-            J[s] += d
-            d = abs(d)
             if d > c:
                 c = d
     else:  # over-relaxed, or wider rows (width >= 2)
