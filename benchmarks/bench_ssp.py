@@ -65,6 +65,16 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import networkx as nx  # noqa: E402
 import numpy as np  # noqa: E402
 from _results import Result, add_result_options  # noqa: E402  (benchmarks/ is the script's folder)
+from _ssp_common import (  # noqa: E402
+    STORM_METHODS,
+    STORM_SOUND,
+    PeakRSS,
+    max_err,
+    model_bytes,
+    storm_env,
+    storm_solve,
+    timed,
+)
 from scipy.sparse import csgraph  # noqa: E402
 
 from models.export import to_stormpy  # noqa: E402
@@ -77,73 +87,11 @@ from models.solvers import (  # noqa: E402
 )
 from models.transition import reversed_state_graph  # noqa: E402
 
-#: (MinMaxMethod or None for Storm's default environment, name, sound). Rational search is left out: it refuses
-#: double precision; linear programming runs only up to --storm-lp-max states.
-STORM_METHODS = ((None, "storm default environment", False),
-                 ("VALUE_ITERATION", "storm value iteration", False),
-                 ("TOPOLOGICAL", "storm topological", False),
-                 ("POLICY_ITERATION", "storm policy iteration", False),
-                 ("LINEAR_PROGRAMMING", "storm linear programming", False),
-                 ("OPTIMISTIC_VALUE_ITERATION", "storm optimistic value iteration", True),
-                 ("INTERVAL_ITERATION", "storm interval iteration", True),
-                 ("SOUND_VALUE_ITERATION", "storm sound value iteration", True))
-STORM_SOUND = tuple(name for m, name, sound in STORM_METHODS if sound)
+#: The families of models (``--family``).
+FAMILIES = ("maze", "random", "prism", "vertices", "startup")
 TIMING = ("wall clock (time.perf_counter) of the solve call alone, best of {repeat} calls (best of {large} above "
           "1e5 states), the same count for ours and for every Storm method; model building shown apart; numba "
           "kernels compiled or loaded once before any timing")
-
-
-def timed(fn, repeat: int = 1):
-    best, out = math.inf, None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t)
-    return out, best
-
-
-class PeakRSS:
-    """Largest resident-set size growth while the block runs (sampled every 2 ms from /proc/self/statm)."""
-
-    def __enter__(self):
-        import threading
-
-        self.page = os.sysconf("SC_PAGE_SIZE")
-        self.base = self.peak = self._rss()
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
-        return self
-
-    def _rss(self) -> int:
-        try:
-            with open("/proc/self/statm") as f:
-                return int(f.read().split()[1]) * self.page
-        except OSError:
-            return 0
-
-    def _run(self):
-        while not self._stop.wait(0.002):
-            self.peak = max(self.peak, self._rss())
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join()
-        self.peak = max(self.peak, self._rss())
-        self.growth = self.peak - self.base
-
-
-def model_bytes(model) -> int:
-    P = model.P
-    return int(P.data.nbytes + P.indices.nbytes + P.indptr.nbytes + model.cost.nbytes + model.terminal.nbytes)
-
-
-def max_err(J, ref) -> float:
-    J, ref = np.asarray(J, float), np.asarray(ref, float)
-    if not np.array_equal(np.isinf(J), np.isinf(ref)):
-        return math.inf
-    fin = np.isfinite(ref)
-    return float(np.max(np.abs(J[fin] - ref[fin]), initial=0.0))
 
 
 # ------------------------------------------------------------------ tools
@@ -173,36 +121,6 @@ def networkx_dijkstra(model, repeat: int):
     return J, t, tb
 
 
-def storm_env(mdp, method: str | None, max_iterations: int | None = None):
-    """Storm's environment for one method (its default environment for ``None``); sound methods forced sound.
-
-    ``max_iterations`` caps Storm's iterations: interval and sound value iteration never stop on a model with a
-    cost-free cycle that avoids the goal (their upper bound only decays geometrically).
-    """
-    from stormpy import environments as senv
-
-    if method is None:
-        env = senv.default(mdp)
-    else:
-        env = senv.Environment()
-        env.solver().min_max().method = getattr(senv.MinMaxMethod, method)
-        if method in ("OPTIMISTIC_VALUE_ITERATION", "INTERVAL_ITERATION", "SOUND_VALUE_ITERATION"):
-            env.solver().force_soundness = True
-    if max_iterations is not None:
-        env.solver().min_max().maximal_number_of_iterations = int(max_iterations)
-    return env
-
-
-def storm_solve(mdp, method: str | None, repeat: int = 1):
-    """Storm's ``Rmin`` values and its best solve time over ``repeat`` calls."""
-    import stormpy
-
-    env = storm_env(mdp, method)
-    prop = stormpy.parse_properties('Rmin=? [F "goal"]')[0]
-    res, t = timed(lambda: stormpy.model_checking(mdp, prop, environment=env), repeat=repeat)
-    return np.array(res.get_value_vector(), dtype=float), t
-
-
 def have_mdptoolbox() -> bool:
     import importlib.util
 
@@ -229,11 +147,12 @@ def mdptoolbox_vi(model, repeat: int):
 
 
 # ------------------------------------------------------------------- runs
-def rows_for(n_states: int, slip: float, args) -> list[dict]:
+def rows_for(n_states: int, slip: float, args, seed: int = 0, walls: float = 0.3) -> list[dict]:
     side = round(math.sqrt(n_states))
-    model, t_model = timed(lambda: grid_maze((side, side), wall_density=0.3, slip=slip, seed=0))
+    model, t_model = timed(lambda: grid_maze((side, side), wall_density=walls, slip=slip, seed=seed))
     n = model.n_states
-    kind = "deterministic" if slip == 0 else f"slip {slip:g}"
+    kind = ("deterministic" if slip == 0 else f"slip {slip:g}") + (
+        "" if (seed, walls) == (0, 0.3) else f", seed {seed}, walls {walls:g}")
     out = []
 
     def add(tool, seconds, build, J, ref, note="", ours=None, mem=math.nan):
@@ -251,7 +170,7 @@ def rows_for(n_states: int, slip: float, args) -> list[dict]:
         ref = pi.J
     add(f"stmplan solve ({res.method})", t_solve, math.nan, res.J, ref,
         f"{res.stats.iterations} it" if res.method != "graph" else "", ours="solve", mem=mem_ratio)
-    if slip > 0:
+    if slip > 0 and not args.no_sound:
         opts = ModifiedPolicyIterationOptions(sound=True)
         snd, t = timed(lambda: solve(model, options=opts), repeat=repeat)
         fin = np.isfinite(snd.J)
@@ -259,8 +178,8 @@ def rows_for(n_states: int, slip: float, args) -> list[dict]:
         ok = bool(np.all(snd.lower[fin] <= ref[fin]) and np.all(ref[fin] <= snd.upper[fin]))
         add("stmplan solve sound (certified bounds)", t, math.nan, snd.J, ref,
             f"gap {gap:.1e}, brackets ref: {ok}", ours="sound")
-        if n <= args.pi_max:
-            add("stmplan policy_iteration (SuperLU)", t_pi, math.nan, pi.J, ref, f"{pi.stats.iterations} it")
+    if slip > 0 and n <= args.pi_max:
+        add("stmplan policy_iteration (SuperLU)", t_pi, math.nan, pi.J, ref, f"{pi.stats.iterations} it")
     if slip == 0:
         J, t, tb = scipy_dijkstra(model, repeat)
         add("scipy csgraph.dijkstra", t, tb, J, ref)
@@ -380,11 +299,18 @@ def table(rows: list[dict]) -> tuple[list[str], list[list[str]]]:
 
 
 def warm_up() -> float:
-    """Compile (or load from numba's cache) the engine's kernels once, outside every timing."""
+    """Compile (or load from numba's cache) the engine's kernels once, outside every timing: every path ``solve``
+    takes (the one-call path of tiny models, modified policy iteration with and without components, discounted,
+    sound, the compiled pass of large deterministic models)."""
     t = time.perf_counter()
+    slip = grid_maze((40, 40), slip=0.2)
     solve(grid_maze((4, 4), slip=0.2))
-    solve(grid_maze((4, 4), slip=0.2), options=ModifiedPolicyIterationOptions(sound=True))
-    solve(grid_maze((250, 250)))  # the compiled pass of large deterministic models
+    solve(grid_maze((4, 4)))
+    solve(slip, "modified_policy_iteration")
+    solve(slip, options=ModifiedPolicyIterationOptions(components="always"))
+    solve(slip.with_discount(0.9), "modified_policy_iteration")
+    solve(slip, options=ModifiedPolicyIterationOptions(sound=True))
+    solve(grid_maze((250, 250)))
     return time.perf_counter() - t
 
 
@@ -393,11 +319,20 @@ def _targets(r: Result, rows: list[dict]) -> None:
     Storm's sound methods, residual <= 1e-9, peak memory at 1e6 <= 2x the model, deterministic within 1.5x of
     scipy's Dijkstra at 1e6."""
     for x in rows:
+        where = f"{x['kind']}, {x['n']:,} states"
+        stochastic = x["ours"] == "solve" and x["kind"] != "deterministic"
+        if stochastic and x["n"] > 10_000 and x["versus"] and x["n"] < 50_000:
+            r.target(f"never slower than Storm's best above 1e4 states ({where})", x["ratio"], ">=", 1.0, unit="x",
+                     note=f"Storm's best: {x['versus']}")
+        if stochastic and x["n"] >= 5_000_000:
+            r.target(f"1e7-state slip maze solved within 60 s ({where})", x["seconds"], "<=", 60.0, unit="s")
+            r.target(f"Bellman residual of our J <= 1e-9 ({where})", x["residual"], "<=", 1e-9)
+            r.target(f"peak memory growth <= 2x the model's arrays ({where})", x["mem"], "<=", 2.0, unit="x")
+            continue
         size = "1e6" if x["n"] >= 500_000 else "1e5" if x["n"] >= 50_000 else None
         if size is None or x["ours"] is None:
             continue
-        where = f"{x['kind']}, {x['n']:,} states"
-        if x["ours"] == "solve" and x["kind"] != "deterministic":
+        if stochastic:
             r.target(f"stochastic solve >= {5 if size == '1e5' else 10}x faster than Storm's best at {size} ({where})",
                      x["ratio"], ">=", 5.0 if size == "1e5" else 10.0, unit="x", note=f"Storm's best: {x['versus']}")
             r.target(f"Bellman residual of our J <= 1e-9 ({where})", x["residual"], "<=", 1e-9)
@@ -415,15 +350,19 @@ def maze_result(args, argv, t_warm: float) -> Result:
     sizes = [1000, 10_000] if args.quick else args.sizes
     rows = []
     for n in sizes:
-        rows += rows_for(n, 0.0, args)
+        if not args.no_deterministic:
+            rows += rows_for(n, 0.0, args)
         if n <= args.slip_max:
             for slip in (args.slips if n <= 100_000 else [p for p in args.slips if p in args.large_slips]):
-                rows += rows_for(n, slip, args)
+                for seed in args.seeds:
+                    for walls in args.braids:
+                        rows += rows_for(n, slip, args, seed, walls)
     r = Result(args.result_name or "bench_ssp", "benchmarks/bench_ssp.py", argv,
                {"sizes": sizes, "slips": args.slips, "large_slips": args.large_slips, "slip_max": args.slip_max,
                 "repeat": args.repeat, "large_repeat": args.large_repeat, "storm": not args.no_storm,
                 "storm_lp_max": args.storm_lp_max, "pi_max": args.pi_max, "vi_max": args.vi_max,
-                "networkx_max": args.networkx_max, "mdptoolbox_max": args.mdptoolbox_max,
+                "networkx_max": args.networkx_max, "mdptoolbox_max": args.mdptoolbox_max, "seeds": args.seeds,
+                "braids": args.braids, "deterministic": not args.no_deterministic, "sound": not args.no_sound,
                 "timing": TIMING.format(repeat=args.repeat, large=args.large_repeat)},
                provisional=args.quick)
     head, body = table(rows)
@@ -455,22 +394,59 @@ def main(argv=None) -> int:
     ap.add_argument("--networkx-max", type=int, default=1_000_000)
     ap.add_argument("--mdptoolbox-max", type=int, default=100_000)
     ap.add_argument("--storm-lp-max", type=int, default=1000, help="largest model for Storm's linear programming")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="maze seeds of the slip mazes (default 0)")
+    ap.add_argument("--braids", type=float, nargs="+", default=[0.3],
+                    help="wall densities of the slip mazes (models.maze.grid_maze's wall_density: 0 an open grid, 1 a "
+                         "perfect maze; default 0.3)")
+    ap.add_argument("--no-deterministic", action="store_true", help="no deterministic mazes")
+    ap.add_argument("--no-sound", action="store_true", help="no certified-bounds rows")
     ap.add_argument("--no-storm", action="store_true")
-    ap.add_argument("--random", action="store_true", help="random SSPs against Storm (no mazes)")
+    ap.add_argument("--family", choices=FAMILIES, default="maze",
+                    help="maze (default), random (tiny random SSPs), prism (Storm's shipped MDPs), vertices (vertex "
+                         "models of continuous systems), startup (first calls, fresh processes, one-time compilation)")
+    ap.add_argument("--random", action="store_true", help="the same as --family random")
+    ap.add_argument("--storm-timeout", type=float, default=120.0,
+                    help="prism family: a Storm method still running after this many seconds on a model is stopped, "
+                         "and not run on the larger instances of the same file (default 120)")
+    ap.add_argument("--exact-max", type=int, default=1_000_000,
+                    help="prism family: largest model checked against Storm's exact (rational) mode; larger ones "
+                         "against its sound mode (default 1e6)")
+    ap.add_argument("--startup-runs", type=int, default=5,
+                    help="startup family: fresh processes per measurement (default 5)")
+    ap.add_argument("--prism-max", type=int, default=4_000_000,
+                    help="prism family: largest case run, by its states (default 4e6: every case)")
     ap.add_argument("--random-count", type=int, default=40)
     ap.add_argument("--random-repeat", type=int, default=200)
     ap.add_argument("--random-seed", type=int, default=2026)
     ap.add_argument("--random-storm-iterations", type=int, default=10_000,
                     help="cap of Storm's iterations per call on the random SSPs (default 10000)")
-    ap.add_argument("--result-name", default=None, help="results/<name>.json (default bench_ssp, or bench_ssp_random)")
+    ap.add_argument("--result-name", default=None,
+                    help="results/<name>.json (default bench_ssp, or bench_ssp_<family> for another family)")
     add_result_options(ap)
     args = ap.parse_args(argv)
     if any(not 0 < p <= 1 for p in args.slips):
         ap.error(f"--slips must lie in (0, 1], got {args.slips}")
     if min(args.repeat, args.large_repeat, args.random_repeat) < 1:
         ap.error("--repeat, --large-repeat and --random-repeat must be >= 1")
-    t_warm = warm_up()
-    r = random_result(args, argv) if args.random else maze_result(args, argv, t_warm)
+    family = "random" if args.random else args.family
+    if family == "startup":  # fresh processes: no warm-up here
+        from _ssp_startup import startup_result
+
+        r = startup_result(args, argv, Result)
+    else:
+        t_warm = warm_up()
+        if family == "random":
+            r = random_result(args, argv)
+        elif family == "prism":
+            from _ssp_prism import prism_result  # stormpy, the PRISM files
+
+            r = prism_result(args, argv, Result)
+        elif family == "vertices":
+            from _ssp_vertices import vertices_result  # pydrake, gymnasium
+
+            r = vertices_result(args, argv, Result)
+        else:
+            r = maze_result(args, argv, t_warm)
     for t in r.tables:
         print(f"### {t['title']}\n")
         print("| " + " | ".join(t["columns"]) + " |\n|" + "---|" * len(t["columns"]))

@@ -157,6 +157,7 @@ class TransitionModel:
     _cell_order: np.ndarray = field(init=False, repr=False)
     _all_enabled: bool = field(init=False, repr=False)
     _discounted: bool = field(init=False, repr=False)
+    _deterministic: bool = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.grid, StateGrid):
@@ -247,6 +248,7 @@ class TransitionModel:
         discount = self._checked_discount(self.discount)
         object.__setattr__(self, "discount", discount)
         object.__setattr__(self, "_discounted", discount is not None and bool(np.any(self.discount_s_a < 1.0)))
+        object.__setattr__(self, "_deterministic", self._rows_deterministic())
 
     def __reduce__(self):
         # The meta mapping proxy does not pickle; rebuild (and revalidate) from plain fields.
@@ -366,6 +368,9 @@ class TransitionModel:
     @property
     def is_deterministic(self) -> bool:
         """Whether every enabled row of ``P`` has a single successor."""
+        return self._deterministic
+
+    def _rows_deterministic(self) -> bool:
         if self.all_enabled:  # every row holds >= 1 entry (it sums to one): one each iff nnz == rows
             return self.P.nnz == self.P.shape[0]
         nnz = np.diff(self.P.indptr)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import sys
 
 import numpy as np
 
@@ -52,7 +53,8 @@ def solve(model: TransitionModel, method: str = "auto", *,
     method : {"auto", "graph", "modified_policy_iteration", "policy_iteration", "value_iteration"}
         ``"auto"``: chosen from the model's features. ``"graph"`` for undiscounted
         deterministic models (at most ``models.solvers._small.MAX_GRAPH_STATES``
-        states: the same answer in one compiled call); else, for a tiny model (at
+        states: the same answer, bit for bit, in one compiled call once numba is
+        loaded in the process); else, for a tiny model (at
         most ``models.solvers._small.MAX_STATES`` states),
         ``"modified_policy_iteration"``'s answer from exact policy iteration in one
         compiled call; up to :data:`UNCOMPILED_MAX_STATES` states
@@ -102,8 +104,10 @@ def solve(model: TransitionModel, method: str = "auto", *,
     if options is not None and not isinstance(options, _OPTIONS[method]):
         raise ModelError(f"method {method!r} takes {_OPTIONS[method].__name__}, got {type(options).__name__}")
     if method == "graph":
-        # Small models: the same answer in one compiled call (the general path is Python overhead there).
-        small = _small_solvers()[1](model, options)
+        # Small models: the same answer, bit for bit, in one compiled call (the general path is Python overhead
+        # there) -- once numba is loaded in this process: loading it (~0.3 s) for a model scipy solves in 0.2 ms
+        # is what a one-shot process (stmplan solve) must not pay.
+        small = _small_solvers()[1](model, options) if "numba" in sys.modules else None
         return small if small is not None else graph_shortest_paths(model, options)
     if method == "modified_policy_iteration":
         small = _small_solvers()[0](model, options)
