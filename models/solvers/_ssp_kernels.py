@@ -678,7 +678,8 @@ def _solve_cycle(sptr, wptr, widx, wdat, wcost, J, mu, lo, hi, improve_rtol, tol
         res, _ = bellman_check(sptr, wptr, widx, wdat, wcost, J, mu, lo, hi)
         if res <= tol:
             return True, rounds, sweeps
-        rtol = 0.0  # improvements below improve_rtol * (1 + J) still exceed tol: take any
+        # Improvements below improve_rtol * (1 + J) but above tol / 2 must be taken, rounding noise must not.
+        rtol = min(rtol, 0.5 * tol / (1.0 + top))
     return False, rounds, sweeps
 
 

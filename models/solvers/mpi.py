@@ -249,6 +249,14 @@ class _Counts:
         self.converged &= bool(converged)
 
 
+def _tol_rtol(opts, J: np.ndarray) -> float:
+    """The switching threshold once a machine-precision end left a residual above ``tol``: improvements below
+    ``improve_rtol * (1 + J)`` but above ``tol / 2`` must be taken, those of rounding noise must not (at 0, exactly
+    tied actions of a symmetric model switch back and forth on the last bits for dozens of rounds: measured 39
+    rounds instead of 8 on an open 1e5-state grid)."""
+    return min(float(opts.improve_rtol), 0.5 * float(opts.tol) / (1.0 + float(np.max(J, initial=0.0))))
+
+
 def _slow(c1: float, c2: float, n2: int, scale: float) -> bool:
     """Whether sweeps whose change fell from ``c1`` to ``c2`` in ``n2`` sweeps need more than ``LU_SWEEPS`` more.
 
@@ -320,7 +328,7 @@ def _solve_component(work: _Work, lo: int, hi: int, J, mu, opts, counts: _Counts
         if work.check(J, mu, lo, hi)[0] <= float(opts.tol):
             counts.add(rounds, k * (rounds + sweeps), True)
             return True
-        improve_rtol = 0.0  # improvements below improve_rtol * (1 + J) still exceed tol: take any
+        improve_rtol = _tol_rtol(opts, J[lo:hi])
     counts.add(rounds, k * (rounds + sweeps), False)
     return True
 
@@ -358,9 +366,10 @@ def _solve_by_lu(work: _Work, lo: int, hi: int, J, mu, opts, counts: _Counts, ro
         switches, res = work.K.improve(work.sptr, work.wptr, work.widx, work.wdat, work.wcost, J, mu,
                                        improve_rtol, lo, hi)
         if switches == 0:
-            if res <= float(opts.tol) or improve_rtol == 0.0:
+            tight = _tol_rtol(opts, J[lo:hi])
+            if res <= float(opts.tol) or improve_rtol <= tight:
                 return counts.add(rounds + steps, k * steps, res <= float(opts.tol))
-            improve_rtol = 0.0  # improvements below improve_rtol * (1 + J) still exceed tol: take any
+            improve_rtol = tight
     counts.add(rounds + steps, k * steps, False)
 
 

@@ -1,0 +1,195 @@
+"""The engine's component-by-component solve, its slow-mixing switch to exact evaluations, the grouped rows of
+models with disabled actions, and the method ``auto`` picks: each against the plain path, policy iteration and Storm.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from models.maze import grid_maze, paper_maze
+from models.solvers import (
+    ModifiedPolicyIterationOptions,
+    modified_policy_iteration,
+    policy_iteration,
+    solve,
+    value_iteration,
+)
+from models.solvers.api import UNCOMPILED_MAX_STATES
+from models.transition import TransitionModel
+from tests.helpers import random_ssp, trap_model
+from tests.helpers.prism_cases import example
+from tests.helpers.storm import assert_matches_storm, storm_rmin
+
+ROOT = Path(__file__).resolve().parents[2]
+MODES = [ModifiedPolicyIterationOptions(components=c, linear=lin) for c in ("never", "always", "auto")
+         for lin in ("sweeps", "lu", "auto")]
+
+
+def chain_of_cycles(n_cycles: int = 40, size: int = 5, exit_p: float = 0.05, seed: int = 0) -> TransitionModel:
+    """Cycles of ``size`` states in a row: each state moves around its cycle or, with ``exit_p``, into the next
+    cycle (the last into the goal); a second action jumps straight to the next cycle at a higher cost. The
+    strongly connected components are the cycles, the goal is one more state."""
+    rng = np.random.default_rng(seed)
+    n = n_cycles * size + 1
+    rows, cols, vals, cost = [], [], [], np.zeros((n, 2))
+    for c in range(n_cycles):
+        nxt = (c + 1) * size if c + 1 < n_cycles else n - 1
+        for k in range(size):
+            i = c * size + k
+            around = c * size + (k + 1) % size
+            rows += [2 * i, 2 * i, 2 * i + 1]
+            cols += [around, nxt, nxt]
+            vals += [1.0 - exit_p, exit_p, 1.0]
+            cost[i] = [1.0 + rng.random(), 5.0 + 10.0 * rng.random()]
+    rows += [2 * (n - 1), 2 * (n - 1) + 1]
+    cols += [n - 1, n - 1]
+    vals += [1.0, 1.0]
+    P = sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, n))
+    terminal = np.zeros(n, dtype=bool)
+    terminal[-1] = True
+    cost[-1] = 0.0
+    return TransitionModel.from_arrays(P, cost, terminal)
+
+
+def with_disabled_actions(model: TransitionModel, extra: int = 13) -> TransitionModel:
+    """``model`` with ``extra`` more actions, disabled everywhere but at terminal states (a PRISM import's shape)."""
+    n, m = model.n_states, model.n_actions
+    M = m + extra
+    old = np.arange(n * m)
+    new = (old // m) * M + old % m
+    P = model.P.tocoo()
+    rows = [new[P.row]]
+    cols, vals = [P.col], [P.data]
+    term = np.flatnonzero(model.terminal)
+    for u in range(m, M):  # a terminal state is absorbing under every enabled action
+        rows.append(term * M + u)
+        cols.append(term)
+        vals.append(np.ones(term.size))
+    P2 = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n * M, n))
+    cost = np.zeros((n, M))
+    cost[:, :m] = model.cost
+    enabled = np.zeros((n, M), dtype=bool)
+    enabled[:, :m] = True
+    enabled[model.terminal] = True
+    wide = TransitionModel.from_arrays(P2, cost, model.terminal, enabled=enabled)
+    return wide if model.discount is None else wide.with_discount(float(model.discount))  # scalar factors here
+
+
+def assert_same_answer(a, b, rtol=1e-12):
+    assert np.array_equal(np.isinf(a.J), np.isinf(b.J)) and np.array_equal(a.hopeless, b.hopeless)
+    fin = np.isfinite(b.J)
+    np.testing.assert_allclose(a.J[fin], b.J[fin], rtol=rtol, atol=rtol)
+    assert np.array_equal(a.policy, b.policy)
+
+
+@pytest.mark.parametrize("model", [chain_of_cycles(), chain_of_cycles(size=30, exit_p=0.001, seed=1),
+                                   grid_maze((30, 31), slip=0.2, seed=4), grid_maze((9, 9, 9), slip=0.3, seed=2),
+                                   grid_maze((40, 40), wall_density=1.0, slip=0.1, seed=3),
+                                   grid_maze((20, 20), slip=0.2, seed=1).with_discount(0.95), trap_model()],
+                         ids=["cycles", "slow cycles", "maze", "3-D maze", "perfect maze", "discounted", "trap"])
+def test_components_and_exact_evaluations_give_the_plain_answer(model):
+    # Component by component (downstream first), SuperLU evaluations, or one block of sweeps: the same J (to
+    # 1e-12) and the same policy as exact policy iteration, each to the engine's tolerance.
+    exact = policy_iteration(model)
+    for opts in MODES:
+        r = modified_policy_iteration(model, opts)
+        assert r.stats.converged and r.stats.residual <= 1e-9, opts
+        assert_same_answer(r, exact)
+
+
+def test_components_are_solved_downstream_first():
+    # An acyclic chain (state i to i + 1, or a coin flip between i + 1 and the goal): every component is one
+    # state, each solved by one exact backup in order, so the answer takes one backup per state and no round.
+    n = 200
+    rows, cols, vals = [], [], []
+    for i in range(n - 1):
+        rows += [2 * i, 2 * i + 1, 2 * i + 1]
+        cols += [i + 1, i + 1, n - 1]
+        vals += [1.0, 0.5, 0.5]
+    rows += [2 * n - 2, 2 * n - 1]
+    cols += [n - 1, n - 1]
+    vals += [1.0, 1.0]
+    P = sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, n))
+    cost = np.column_stack([np.ones(n), np.full(n, 1.2)])
+    cost[-1] = 0.0
+    model = TransitionModel.from_arrays(P, cost, np.arange(n) == n - 1)
+    r = modified_policy_iteration(model, ModifiedPolicyIterationOptions(components="always"))
+    assert r.stats.iterations == 1 and r.stats.backups == n - 1
+    assert_same_answer(r, policy_iteration(model))
+
+
+def test_slowly_mixing_components_switch_to_exact_evaluations():
+    # A long cycle left with probability 1e-4 per step: Gauss-Seidel sweeps contract by about that much per sweep.
+    # The measured contraction sends the component to SuperLU evaluations, which end in a few steps.
+    slow = chain_of_cycles(n_cycles=3, size=400, exit_p=1e-4, seed=5)
+    r = modified_policy_iteration(slow)
+    assert r.stats.converged and r.stats.iterations < 50
+    assert_same_answer(r, policy_iteration(slow))
+
+
+def test_grouped_rows_of_disabled_actions_give_the_answer_of_the_model_without_them():
+    for base in (grid_maze((25, 24), slip=0.2, seed=6), chain_of_cycles(), grid_maze((12, 12), slip=0.1).with_discount(0.9)):
+        wide = with_disabled_actions(base)
+        for opts in (None, ModifiedPolicyIterationOptions(components="always"),
+                     ModifiedPolicyIterationOptions(sound=True)):
+            a, b = modified_policy_iteration(base, opts), modified_policy_iteration(wide, opts)
+            np.testing.assert_allclose(a.J, b.J, rtol=1e-12)
+            assert np.array_equal(a.policy, b.policy)
+            assert np.array_equal(np.isinf(b.Q[:, base.n_actions:]), ~wide.enabled[:, base.n_actions:])
+            np.testing.assert_array_equal(b.Q[:, :base.n_actions], a.Q)
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(2, 40), m=st.integers(1, 4), zero=st.sampled_from([0.0, 0.3]))
+def test_every_mode_agrees_with_policy_iteration_on_random_ssps(seed, n, m, zero):
+    model = random_ssp(seed=seed, n_states=n, n_actions=m, n_terminal=1 + seed % 2, integer_costs=bool(seed % 3),
+                       zero_cost_rate=zero, stochastic=True)
+    exact = policy_iteration(model)
+    for opts in MODES:
+        r = modified_policy_iteration(model, opts)
+        assert_same_answer(r, exact, rtol=1e-10)
+
+
+@pytest.mark.parametrize("case", [("firewire.nm", "elected", "time", "delay=3,fast=0.5"),
+                                  ("coin2.nm", "finished", "steps", "K=8"),
+                                  ("csma2_2.nm", "all_delivered", "time", ""),
+                                  ("leader4.nm", "elected", "rounds", "")], ids=lambda c: f"{c[0]}[{c[3]}]")
+def test_every_method_agrees_with_storm_on_prism_models(case):
+    pytest.importorskip("stormpy")
+    from models.prism import build_storm_model, from_storm
+
+    name, goal, reward, constants = case
+    program, smodel = build_storm_model(example(name), constants=constants)
+    model = from_storm(program, smodel, goal=goal, reward=reward, constants=constants)
+    storm = storm_rmin(model)
+    exact = policy_iteration(model)
+    assert_matches_storm(model, exact.J, storm)
+    results = [solve(model), value_iteration(model)] + [modified_policy_iteration(model, o) for o in MODES]
+    for r in results:
+        assert_matches_storm(model, r.J, storm)
+        if r.method != "value_iteration":
+            assert_same_answer(r, exact, rtol=1e-10)
+
+
+def test_auto_picks_by_size_and_loads_no_numba_below_the_compiled_size():
+    tiny, medium = grid_maze((5, 5), slip=0.2), grid_maze((40, 40), slip=0.2)
+    assert solve(tiny).method == "modified_policy_iteration"  # one compiled call
+    assert solve(paper_maze()).method == "graph"
+    r = solve(medium)
+    assert medium.n_states <= UNCOMPILED_MAX_STATES and r.method == "policy_iteration"
+    assert_same_answer(r, modified_policy_iteration(medium))
+    big = grid_maze((101, 101), slip=0.2)
+    assert big.n_states > UNCOMPILED_MAX_STATES and solve(big).method == "modified_policy_iteration"
+    # A fresh process solving a medium model (and a tiny deterministic one) never imports numba.
+    code = ("import sys\nfrom models.maze import grid_maze, paper_maze\nfrom models.solvers import solve\n"
+            "solve(grid_maze((45, 45), slip=0.2)); solve(paper_maze())\nprint('numba' in sys.modules)\n")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
