@@ -1,7 +1,8 @@
 """The exact engine: graph DP, policy iteration, value iteration, properness.
 
-Modules: ``graph`` (networkx views, shortest paths), ``pi`` (policy iteration),
-``mpi`` (modified policy iteration on compiled sweeps, the stochastic default),
+Modules: ``graph`` (networkx views, shortest paths), ``pi`` (policy iteration: SuperLU, no numba,
+``"auto"``'s choice up to 1e4 states), ``mpi`` (modified policy iteration on compiled sweeps,
+component by component where the model mixes slowly: the default above 1e4 states),
 ``vi`` (value iteration), ``api`` (``solve``), ``_core`` (array kernels,
 reachability, the tie rule), ``_ssp_kernels`` (numba loops, imported on first
 use), ``_small`` (models of up to a few hundred states in one compiled call,
