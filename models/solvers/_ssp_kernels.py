@@ -658,7 +658,7 @@ def _solve_cycle(sptr, wptr, widx, wdat, wcost, J, mu, lo, hi, improve_rtol, tol
         for s in range(lo, hi):
             top = max(top, J[s])
         tol_eval = 8.0 * 2.220446049250313e-16 * (1.0 + top)
-        previous = np.inf
+        lowest = np.inf
         stall = 0
         exact = False
         while rounds + sweeps < max_sweeps:
@@ -667,12 +667,14 @@ def _solve_cycle(sptr, wptr, widx, wdat, wcost, J, mu, lo, hi, improve_rtol, tol
             if last <= tol_eval:
                 exact = True
                 break
-            if last >= previous:
+            if last < lowest:
+                lowest = last
+                stall = 0
+            else:
                 stall += 1
-                if stall >= 8:  # as exact as doubles get
+                if stall >= 16:  # no new lowest change in 16 sweeps: as exact as doubles get
                     exact = True
                     break
-            previous = last
         if not exact:  # out of budget before machine precision: a slowly mixing component, for the caller
             return False, rounds, sweeps
         res, _ = bellman_check(sptr, wptr, widx, wdat, wcost, J, mu, lo, hi)

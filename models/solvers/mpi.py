@@ -274,7 +274,8 @@ def _to_machine_precision(work: _Work, prows, J, lo, opts, linear: str):
     scale = 1.0 + float(np.max(J[lo:lo + prows[3].size], initial=0.0))
     tol_eval = 8.0 * _EPS * scale
     omega = float(opts.omega)
-    previous, first = np.inf, None
+    previous = lowest = np.inf
+    first = None
     sweeps = stall = 0
     while True:
         done, last = work.evaluate(prows, J, lo, 8, tol_eval, omega)
@@ -287,8 +288,11 @@ def _to_machine_precision(work: _Work, prows, J, lo, opts, linear: str):
             return sweeps, True
         if last >= previous:  # over-relaxation does not contract here, rounding noise, or no contraction at all
             omega = 1.0
+        if last < lowest:
+            lowest, stall = last, 0
+        else:
             stall += 1
-            if stall >= 8:  # as exact as doubles get
+            if stall >= 4:  # no new lowest change in four groups of sweeps: as exact as doubles get
                 return sweeps, False
         previous = last
 
