@@ -16,8 +16,15 @@ import time
 
 import numpy as np
 
+from models.errors import ModelError
 from models.grid import Coordinate, StateGrid
 from models.system import ManySteps, StepResult, System
+
+
+def _delay(value) -> float:
+    if not 0.0 <= float(value) <= 10.0:  # NaN fails too
+        raise ModelError(f"delay must be between 0 and 10 seconds, got {value!r}")
+    return float(value)
 
 
 class Walker(System):
@@ -29,8 +36,8 @@ class Walker(System):
 
     def __init__(self, size: int = 5, stride: float = 1.2, delay: float = 0.0) -> None:
         if size < 2:
-            raise ValueError(f"size must be >= 2, got {size}")
-        self.size, self.stride, self.delay = int(size), float(stride), float(delay)
+            raise ModelError(f"size must be >= 2, got {size}")
+        self.size, self.stride, self.delay = int(size), float(stride), _delay(delay)
         values = tuple(float(v) for v in range(self.size))
         self.grid = StateGrid((Coordinate("x", values, "m"), Coordinate("y", values, "m")))
 
@@ -84,7 +91,7 @@ class Drifter(System):
 
     Action ``u`` moves it by ``MOVES[u]``; a successor with ``y >= 2.5`` is in the goal. The exact successor of
     every vertex is known, so each row of the model must be the interpolation weights of ``vertex + MOVES[u]``.
-    ``delay`` seconds of sleep per step make runs long enough to interrupt.
+    ``delay`` seconds of sleep per step (``--delay``) make runs long enough to interrupt.
     """
 
     name = "drifter"
@@ -93,7 +100,7 @@ class Drifter(System):
     scheme = "vertices"
 
     def __init__(self, weights: str = "multilinear", delay: float = 0.0) -> None:
-        self.weights, self.delay = weights, float(delay)
+        self.weights, self.delay = weights, _delay(delay)
         self.grid = StateGrid((Coordinate("x", (0.0, 0.5, 1.5, 2.0, 3.0), "rad", period=4.0),
                                Coordinate("y", (0.0, 0.4, 1.0, 1.6, 2.0, 3.0), "m"),
                                Coordinate("goal", (0.0, 1.0), "", default=0.0)))
@@ -133,13 +140,23 @@ class Drifter(System):
     def cost(self, cell, action, record) -> float:
         return float(record["frames"])
 
+    @classmethod
+    def add_arguments(cls, parser) -> None:
+        parser.add_argument("--delay", type=float, default=0.0, help="seconds of sleep per step")
+
+    @classmethod
+    def from_args(cls, args) -> Drifter:
+        return cls(weights=cls.from_config(args.config).weights, delay=args.delay)
+
 
 class ManyDrifter(Drifter):
-    """The :class:`Drifter` that simulates many vertices at once (the extractor's columnar path)."""
+    """The :class:`Drifter` that simulates many vertices at once (the extractor's columnar path; ``delay`` per row)."""
 
     name = "many-drifter"
 
     def step_many(self, sim, cells, actions):
+        if self.delay:
+            time.sleep(self.delay * len(cells))
         X = self.grid.values_of(self.grid.unravel(np.asarray(cells, dtype=np.int64)))[:, :2]
         X = X + np.asarray(self.MOVES)[np.asarray(actions)]
         goal = X[:, 1] >= 2.5
