@@ -8,6 +8,7 @@ Every error the library raises on bad input or bad options derives from :class:`
     │   ├── ModelFileError    a model file is missing, corrupt, truncated or of an unknown version
     │   └── GridError         a value or index outside a state grid, an unknown coordinate
     ├── ExtractionInterrupted an extraction stopped on request (its shards are kept for --resume)
+    ├── ExtractionFailed      an extraction cannot go on (its workers keep dying; its shards are kept)
     ├── LearningError         bad options or input of a learner or a learning study
     ├── DependencyNotInstalled an optional dependency (an extra: pandas, pyarrow) is missing
     └── (in their packages)   ReductionError, PlanningError, RefineError, and the system packages'
@@ -16,8 +17,8 @@ Every error the library raises on bad input or bad options derives from :class:`
 
 from __future__ import annotations
 
-__all__ = ["StmplanError", "ModelError", "ModelFileError", "GridError", "ExtractionInterrupted", "LearningError",
-           "DependencyNotInstalled"]
+__all__ = ["StmplanError", "ModelError", "ModelFileError", "GridError", "ExtractionInterrupted", "ExtractionFailed",
+           "LearningError", "DependencyNotInstalled"]
 
 
 class StmplanError(ValueError):
@@ -38,6 +39,13 @@ class GridError(ModelError):
 
 class ExtractionInterrupted(StmplanError):
     """An extraction was stopped on request (a callback, a signal); the shards written so far are kept."""
+
+
+class ExtractionFailed(StmplanError):
+    """An extraction cannot go on: its worker processes keep dying (killed, out of memory, a crashing simulator).
+
+    The shards written so far are kept: ``--resume`` goes on from them.
+    """
 
 
 class LearningError(StmplanError):

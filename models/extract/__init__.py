@@ -23,7 +23,9 @@ closure of the start cells whatever the order in which samples finish. With ``ma
   ignored with a warning and its samples are drawn again. :func:`remove_shards` deletes only the
   files this module wrote, and the folder only if it created it and it is then empty.
 * Workers of the default process pool die with the extractor however it dies (Linux
-  ``PR_SET_PDEATHSIG`` plus a thread watching the parent pid).
+  ``PR_SET_PDEATHSIG`` plus a thread watching the parent pid), and ignore Ctrl-C (the extractor answers it). A
+  worker that dies (killed, out of memory) costs only its chunks: they go to a new pool
+  (:class:`~models.extract.workers.WorkerPool`, at most three new pools a run), and the model is the same.
 
 This module imports no system package.
 
@@ -40,7 +42,7 @@ import json
 import os
 import time
 from collections.abc import Callable
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor
 from pathlib import Path
 
 from models.errors import ExtractionInterrupted, ModelError
@@ -60,7 +62,7 @@ from models.extract.shards import (
     remove_shards,
     run_manifest,
 )
-from models.extract.workers import InlineExecutor, init_worker
+from models.extract.workers import InlineExecutor, WorkerPool
 from models.progress import progress_bar
 from models.system import System, check_scheme, identity_digest
 from models.transition import TransitionModel
@@ -103,8 +105,8 @@ def extract(
         Seed of the per-sample streams.
     executor : concurrent.futures.Executor, optional
         Where chunks run (e.g. ``distributed.Client.get_executor()``). Default: a
-        :class:`ProcessPoolExecutor` with ``workers`` processes, created and shut down here, whose
-        workers die with this process.
+        process pool with ``workers`` processes (:class:`~models.extract.workers.WorkerPool`), created and shut
+        down here, whose workers die with this process and which a killed worker does not stop.
     workers : int, optional
         Process count of the default pool (default ``os.cpu_count()``); with an ``executor``, only
         a hint for the chunk size.
@@ -149,8 +151,7 @@ def extract(
         if own_executor and batched and n_workers == 1:
             executor = InlineExecutor(system)
         elif own_executor:
-            executor = ProcessPoolExecutor(max_workers=n_workers, initializer=init_worker,
-                                           initargs=(system, os.getpid()))
+            executor = WorkerPool(system, n_workers)
         bar = progress_bar(0, f"extract {system.name}", enabled=progress, unit="sample")
 
         if batched:
@@ -167,6 +168,8 @@ def extract(
                 "identity_digest": identity_digest(ident)}
     if opened.damaged:
         run_meta["damaged_shards"] = list(opened.damaged)
+    if isinstance(executor, WorkerPool) and executor.restarts:
+        run_meta["pool_restarts"] = executor.restarts
     if batched:
         return build_batch_model(system, run.chunks, run.discovered, run.expanded, run.waves, seed, run_meta)
     waves = bfs_depth(starts, run.results, run.expanded, samples, n_u)

@@ -1,25 +1,32 @@
-"""The extractor's worker side: one simulator per worker, the samples of a chunk, workers that die with their parent."""
+"""The extractor's worker side: one simulator per worker, the samples of a chunk, workers that die with their parent,
+and the extractor's own process pool, started again when a worker is killed."""
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
 import os
+import queue
 import signal
 import sys
 import threading
 import time
-from concurrent.futures import Executor, Future
+from concurrent.futures import Executor, Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 
 import numpy as np
 
+from models.errors import ExtractionFailed
 from models.extract.locks import HELD_LOCK_FDS
 from models.system import StepResult, System, identity_digest
 from models.vertices import interpolate
 
-__all__ = ["worker_simulator", "die_with_parent", "init_worker", "one_sample", "run_chunk"]
+__all__ = ["worker_simulator", "die_with_parent", "init_worker", "one_sample", "run_chunk", "WorkerPool",
+           "MAX_POOL_RESTARTS"]
 
 _PARENT_POLL_S = 1.0
+#: How many times in one run :class:`WorkerPool` starts a new pool after a worker died.
+MAX_POOL_RESTARTS = 3
 
 
 _LOCAL = threading.local()
@@ -55,7 +62,12 @@ def die_with_parent(parent_pid: int) -> None:
 
 
 def init_worker(system: System, parent_pid: int) -> None:
-    """Initializer of the default pool's processes: drop inherited locks, die with the parent, build the simulator."""
+    """Initializer of the default pool's processes: drop inherited locks, die with the parent, build the simulator.
+
+    A worker ignores SIGINT: Ctrl-C in a terminal reaches the whole process group, and the extractor, not each
+    worker, answers it (the workers then die with it).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     for fd in list(HELD_LOCK_FDS):
         with contextlib.suppress(OSError):
             os.close(fd)
@@ -126,3 +138,108 @@ class InlineExecutor(Executor):
         except BaseException as exc:  # noqa: BLE001 - delivered through the future, as a pool would
             fut.set_exception(exc)
         return fut
+
+
+class WorkerPool(Executor):
+    """The extractor's own process pool (workers from :func:`init_worker`), started again when a worker dies.
+
+    A worker killed (``kill -9``, the OOM killer) or crashed breaks a :class:`ProcessPoolExecutor` for good: every
+    pending call fails with ``BrokenProcessPool``. Here those calls go to a new pool instead, so a run survives
+    the loss of a worker and gives the same model; after ``max_restarts`` new pools in one run (a simulator that
+    kills its worker each time) they fail with :class:`~models.errors.ExtractionFailed`. New pools are started
+    by a thread of this object that lives as long as it: a worker's parent-death signal follows the thread that
+    forked it, so a pool started from the broken pool's own (ending) thread would lose its workers at once.
+
+    Parameters
+    ----------
+    system : System
+        Built once in each worker.
+    n_workers : int
+        Processes of each pool.
+    max_restarts : int
+        New pools allowed after the first (default :data:`MAX_POOL_RESTARTS`).
+    """
+
+    def __init__(self, system: System, n_workers: int, *, max_restarts: int = MAX_POOL_RESTARTS) -> None:
+        self._options = {"max_workers": n_workers, "initializer": init_worker, "initargs": (system, os.getpid())}
+        self._lock = threading.Lock()
+        self._pool = ProcessPoolExecutor(**self._options)
+        self._closed = False
+        self._retries: queue.SimpleQueue = queue.SimpleQueue()
+        self._respawner = threading.Thread(target=self._respawn, name="stmplan-pool-respawn", daemon=True)
+        self._respawner.start()
+        self.restarts = 0
+        self.max_restarts = max_restarts
+
+    def submit(self, fn, /, *args, **kwargs) -> Future:
+        outer: Future = Future()
+        self._submit(outer, fn, args, kwargs)
+        return outer
+
+    def _submit(self, outer: Future, fn, args, kwargs) -> None:
+        while True:
+            with self._lock:
+                if self._closed:
+                    raise RuntimeError("cannot schedule new futures after shutdown")
+                pool = self._pool
+            try:
+                inner = pool.submit(fn, *args, **kwargs)
+                break
+            except BrokenProcessPool as exc:  # broken before this call: a new pool, or the end
+                if not self._restart(pool):
+                    outer.set_exception(self._failed(exc))
+                    return
+        inner.add_done_callback(lambda f: self._done(outer, f, pool, (fn, args, kwargs)))
+
+    def _done(self, outer: Future, inner: Future, pool: ProcessPoolExecutor, call) -> None:
+        """An inner call ended (in the pool's thread): pass its result on, or hand it to the respawning thread."""
+        if inner.cancelled():
+            outer.cancel()
+        elif isinstance(inner.exception(), BrokenProcessPool):
+            self._retries.put((outer, pool, inner.exception(), call))
+        elif inner.exception() is not None:
+            outer.set_exception(inner.exception())
+        else:
+            outer.set_result(inner.result())
+
+    def _respawn(self) -> None:
+        while (item := self._retries.get()) is not None:
+            outer, pool, exc, (fn, args, kwargs) = item
+            if self._restart(pool):
+                try:
+                    self._submit(outer, fn, args, kwargs)
+                except RuntimeError:  # shut down meanwhile
+                    outer.cancel()
+            elif self._closed:
+                outer.cancel()
+            else:
+                outer.set_exception(self._failed(exc))
+
+    def _restart(self, broken: ProcessPoolExecutor) -> bool:
+        """A new pool in place of ``broken`` (one per broken pool); False when closed or out of restarts."""
+        with self._lock:
+            if self._closed:
+                return False
+            if self._pool is not broken:  # started already for another call of the broken pool
+                return True
+            if self.restarts >= self.max_restarts:
+                return False
+            self.restarts += 1
+            broken.shutdown(wait=False)
+            self._pool = ProcessPoolExecutor(**self._options)
+            return True
+
+    def _failed(self, exc: BaseException) -> ExtractionFailed:
+        err = ExtractionFailed(f"a worker process of the extraction died {self.restarts + 1} times (killed, out of "
+                               f"memory, or its simulator crashed); the shards written so far are kept for resume")
+        err.__cause__ = exc
+        return err
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        with self._lock:
+            self._closed = True
+            pool = self._pool
+        pool.shutdown(wait=wait, cancel_futures=cancel_futures)
+        self._retries.put(None)
+        if wait:
+            self._respawner.join()

@@ -12,7 +12,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from models.extract import LOCK_NAME, MANIFEST_NAME, ExtractionInterrupted, extr
 from models.io import load_model
 from models.transition import TransitionModel, models_equal
 from tests.helpers import ROOT
+from tests.helpers.processes import alive, children, wait_for
 from tests.helpers.toy_system import Walker
 
 REPO = ROOT
@@ -64,36 +64,6 @@ def _cli(*args, cwd) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _children(pid: int) -> list[int]:
-    out = []
-    for d in Path("/proc").iterdir():
-        if d.name.isdigit():
-            try:
-                stat = (d / "stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                out.append(int(d.name))
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return False
-    return state not in ("Z", "X")  # a zombie has exited, it only waits to be reaped
-
-
-def _wait_for(cond, timeout: float, what: str):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        if cond():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
-
 # ------------------------------------------------------------------ kill -9, orphans, locks
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_kill_9_leaves_no_worker_and_resume_gives_the_identical_model(tmp_path):
@@ -104,8 +74,8 @@ def test_kill_9_leaves_no_worker_and_resume_gives_the_identical_model(tmp_path):
             "--chunk-size", "4", "--delay", "0.1", "--no-progress"]  # about 14 s: it is killed long before
     victim = _cli(*args, cwd=tmp_path)
     try:
-        _wait_for(lambda: shards.is_dir() and len(list(shards.glob("shard-*.json"))) >= 5, 60, "five shards")
-        workers = _children(victim.pid)
+        wait_for(lambda: shards.is_dir() and len(list(shards.glob("shard-*.json"))) >= 5, 60, "five shards")
+        workers = children(victim.pid)
         assert len(workers) >= 2
         # one output, one writer: a second run on the same output, or on the same shard folder, is refused
         second = _cli(*args, cwd=tmp_path)
@@ -120,10 +90,10 @@ def test_kill_9_leaves_no_worker_and_resume_gives_the_identical_model(tmp_path):
         if victim.poll() is None:
             victim.kill()
     try:
-        _wait_for(lambda: not any(_alive(w) for w in workers), 5, f"workers {workers} to exit after the kill")
+        wait_for(lambda: not any(alive(w) for w in workers), 5, f"workers {workers} to exit after the kill")
     finally:  # on failure, do not leave the orphans this test made
         for w in workers:
-            if _alive(w):
+            if alive(w):
                 os.kill(w, signal.SIGKILL)
     assert not out.exists()  # the model appears only complete
     done = len(list(shards.glob("shard-*.json")))
@@ -136,6 +106,58 @@ def test_kill_9_leaves_no_worker_and_resume_gives_the_identical_model(tmp_path):
     _same(reference, model)
     assert 0 < model.meta["run"]["resumed_samples"] < reference.meta["n_samples"]
     assert not shards.exists() and not (tmp_path / "m.npz.lock").exists()
+
+
+class _SelfKillingWalker(Walker):
+    """A walker whose simulator kills its worker process at the first step (a crashing simulator)."""
+
+    def step(self, sim, state, action):
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def test_a_killed_pool_worker_costs_only_its_chunks_and_the_model_is_the_same(tmp_path):
+    """A found fault: a worker killed by SIGKILL (or the OOM killer) ended the run with BrokenProcessPool."""
+    reference = _reference(size=6)
+    killed = []
+
+    def kill_a_worker(n):
+        if n == 3:
+            pid = sorted(children(os.getpid()))[0]
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+
+    model = extract(Walker(size=6, delay=0.01), samples=2, seed=3, workers=2, progress=False, chunk_size=4,
+                    on_shard=kill_a_worker, shard_dir=tmp_path / "s")
+    assert killed and not alive(killed[0])
+    _same(reference, model)
+    assert model.meta["run"]["pool_restarts"] == 1 and model.meta["run"]["executor"] == "WorkerPool"
+
+
+def test_a_simulator_that_kills_every_worker_fails_in_one_line_after_three_new_pools(tmp_path):
+    from models.errors import ExtractionFailed
+
+    with pytest.raises(ExtractionFailed, match="died 4 times"):
+        extract(_SelfKillingWalker(), workers=2, progress=False, shard_dir=tmp_path / "s")
+    proc = subprocess.run([sys.executable, "-m", "planner.cli", "extract", "tests.models.test_extract_faults:"
+                           "_SelfKillingWalker", "-o", "m.npz", "--workers", "2", "--no-progress"], cwd=tmp_path,
+                          env={**os.environ, "PYTHONPATH": str(REPO)}, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1 and proc.stderr.count("\n") == 1, proc.stderr
+    assert proc.stderr.startswith("stmplan: error: a worker process of the extraction died 4 times")
+    assert not (tmp_path / "m.npz").exists()
+
+
+def test_pool_workers_ignore_ctrl_c(tmp_path):
+    """Ctrl-C reaches the whole process group: the extractor answers it, its workers do not print tracebacks."""
+    seen = []
+
+    def look(n):
+        for pid in children(os.getpid()):
+            mask = int(next(ln for ln in Path(f"/proc/{pid}/status").read_text().splitlines()
+                            if ln.startswith("SigIgn:")).split()[1], 16)
+            seen.append(bool(mask & (1 << (signal.SIGINT - 1))))
+
+    extract(Walker(), workers=2, progress=False, chunk_size=4, on_shard=look, shard_dir=tmp_path / "s")
+    assert seen and all(seen)
 
 
 def test_an_output_locked_by_a_live_run_is_refused_in_one_line(tmp_path, capsys):
@@ -279,7 +301,7 @@ def test_a_dask_worker_killed_mid_run_still_gives_the_identical_model(tmp_path):
         model = extract(Walker(delay=0.005), samples=2, seed=3, executor=client.get_executor(), workers=2,
                         progress=False, chunk_size=4, on_shard=kill_one, shard_dir=tmp_path / "s")
         assert killed
-        _wait_for(lambda: not _alive(victim), 10, "the killed Dask worker to be gone")
+        wait_for(lambda: not alive(victim), 10, "the killed Dask worker to be gone")
     _same(reference, model)
 
 
@@ -299,14 +321,14 @@ def test_the_schedulers_tasks_go_when_the_client_is_killed(tmp_path):
 
         client = cli()
         try:
-            _wait_for(lambda: len(list((tmp_path / "m.npz.shards").glob("shard-*.json"))) >= 3, 60, "three shards")
+            wait_for(lambda: len(list((tmp_path / "m.npz.shards").glob("shard-*.json"))) >= 3, 60, "three shards")
             assert len(scheduler.tasks) > 0
             os.kill(client.pid, signal.SIGKILL)
             client.wait(timeout=10)
         finally:
             if client.poll() is None:
                 client.kill()
-        _wait_for(lambda: len(scheduler.tasks) == 0, 10, "the scheduler to drop the dead client's tasks")
+        wait_for(lambda: len(scheduler.tasks) == 0, 10, "the scheduler to drop the dead client's tasks")
         resumed = cli("--resume", "--delay", "0")
         _, err = resumed.communicate(timeout=120)
         assert resumed.returncode == 0, err
