@@ -58,10 +58,10 @@ def build_parser(command: str | None = None, argv: list[str] | None = None) -> a
 def main(argv: list[str] | None = None) -> int:
     """Run ``stmplan``; returns the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    args = build_parser(command_of(argv), argv).parse_args(argv)
-    args.argv = argv
     previous = signal.signal(signal.SIGTERM, _terminated)
-    try:
+    try:  # the parser imports the command's module: a signal then is answered like one during the run
+        args = build_parser(command_of(argv), argv).parse_args(argv)
+        args.argv = argv
         return int(args.func(args) or 0)
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM: stop now, say how to go on
         term = exc.args[:1] == (SIGTERM_INTERRUPT,)
