@@ -8,6 +8,12 @@ and on success removes only the shard files it wrote (:func:`models.extract.remo
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import multiprocessing.forkserver
+import signal
+import sys
+import threading
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -100,12 +106,67 @@ def extract_to_file(system: System, out, *, samples: int = 1, seed: int = 0, wor
     return ExtractionReport(model, out, shard_dir, tuple(kept), tuple(shard_warnings))
 
 
+@contextlib.contextmanager
+def _signals_deferred():
+    """Ctrl-C and SIGTERM noted, not acted on, while a local Dask cluster starts; acted on after (main thread only).
+
+    A signal that cut the cluster's start in half left a cluster that Dask's exit hook then failed to close, with
+    a traceback; noted here, it is raised again once the cluster is up, and the caller closes the cluster.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    noted: list[int] = []
+    old = {sig: signal.signal(sig, lambda signum, frame: noted.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        if noted:
+            signal.raise_signal(noted[0])  # its own handler now: KeyboardInterrupt (the CLI's for SIGTERM)
+
+
+@contextlib.contextmanager
+def _quiet_dask_logs():
+    """Dask's own error logs left unsaid while the cluster of a stopped run closes.
+
+    Each task still in flight when the client closes logs an error with a traceback (from Dask's and tornado's
+    threads); the run has already said in one line why it stopped.
+    """
+    loggers = [logging.getLogger(name) for name in ("distributed", "tornado.application")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
+
+
+def _forkserver_ignoring_ctrl_c() -> None:
+    """Start multiprocessing's fork server with SIGINT ignored, so that Dask workers forked from it ignore Ctrl-C.
+
+    Ctrl-C in a terminal reaches the whole process group; the extractor answers it (and closes the cluster), a
+    worker would only print a traceback. An ignored signal stays ignored through fork and exec, and the fork
+    server hands its children the disposition it started with.
+    """
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if threading.current_thread() is threading.main_thread() \
+        else None
+    try:
+        multiprocessing.forkserver.ensure_running()
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
 class _executor:  # noqa: N801 - used like a function: ``with _executor(...) as (executor, workers):``
     """The executor of a run: None (the extractor's own process pool), or a Dask client's, closed on exit."""
 
     def __init__(self, scheduler, dask_workers, workers) -> None:
         self.scheduler, self.dask_workers, self.workers = scheduler, dask_workers, workers
-        self.client = self.cluster = None
+        self.client = self.cluster = self.config = None
 
     def __enter__(self):
         if not (self.scheduler or self.dask_workers):
@@ -114,16 +175,28 @@ class _executor:  # noqa: N801 - used like a function: ``with _executor(...) as 
 
         if self.scheduler:
             self.client = Client(self.scheduler)
-            n = max(1, len(self.client.scheduler_info().get("workers", {})))
-        else:
-            self.cluster = LocalCluster(n_workers=self.dask_workers, threads_per_worker=1, processes=True,
-                                        dashboard_address=None)
-            self.client = Client(self.cluster)
-            n = self.dask_workers
-        return self.client.get_executor(), n
+            return self.client.get_executor(), max(1, len(self.client.scheduler_info().get("workers", {})))
+        import dask
 
-    def __exit__(self, *exc) -> None:
-        if self.client is not None:
-            self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
+        try:
+            with _signals_deferred():
+                _forkserver_ignoring_ctrl_c()
+                self.config = dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
+                self.cluster = LocalCluster(n_workers=self.dask_workers, threads_per_worker=1, processes=True,
+                                            dashboard_address=None, silence_logs=logging.ERROR)
+                self.client = Client(self.cluster)
+        except BaseException:  # Ctrl-C or SIGTERM noted during the start arrives here: close what was started
+            self.__exit__(*sys.exc_info())
+            raise
+        return self.client.get_executor(), self.dask_workers
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        # A signal while closing would leave a half-closed cluster to Dask's exit hook (10 s, a traceback).
+        with _signals_deferred(), _quiet_dask_logs() if exc_type is not None else contextlib.nullcontext():
+            if self.client is not None:
+                self.client.close()
+            if self.cluster is not None:
+                self.cluster.close()
+        if self.config is not None:
+            self.config.__exit__(None, None, None)
+            self.config = None

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from tests.helpers import ROOT
 
-__all__ = ["children", "descendants", "alive", "wait_for", "cmdline", "ProcessTree", "cli_env"]
+__all__ = ["children", "descendants", "descendant_parents", "alive", "wait_for", "cmdline", "ProcessTree", "cli_env"]
 
 
 def _stat_fields(pid: int) -> list[str] | None:
@@ -40,16 +40,22 @@ def children(pid: int) -> list[int]:
 
 def descendants(pid: int) -> list[int]:
     """Children, grandchildren, ... of ``pid`` (one pass over ``/proc``)."""
+    return list(descendant_parents(pid))
+
+
+def descendant_parents(pid: int) -> dict[int, int]:
+    """Every descendant of ``pid`` and its parent (one pass over ``/proc``)."""
     parent: dict[int, int] = {}
     for d in Path("/proc").iterdir():
         if d.name.isdigit():
             fields = _stat_fields(int(d.name))
             if fields is not None:
                 parent[int(d.name)] = int(fields[1])
-    out, frontier = [], [pid]
+    out: dict[int, int] = {}
+    frontier = [pid]
     while frontier:
         nxt = [p for p, pp in parent.items() if pp in frontier]
-        out += nxt
+        out.update((p, parent[p]) for p in nxt)
         frontier = nxt
     return out
 
@@ -79,7 +85,7 @@ def wait_for(cond, timeout: float, what: str, poll: float = 0.05) -> None:
 
 
 class ProcessTree:
-    """Every descendant ``pid`` has had while watched: ``seen`` maps each to its command line.
+    """Every descendant ``pid`` has had while watched: ``seen`` maps each to its command line, ``parent`` to its parent.
 
     A thread looks every ``poll`` seconds until :meth:`stop`; ``alive_now()`` lists the recorded ones still
     running (orphans, once ``pid`` is gone).
@@ -88,6 +94,7 @@ class ProcessTree:
     def __init__(self, pid: int, poll: float = 0.02) -> None:
         self.pid, self.poll = pid, poll
         self.seen: dict[int, str] = {}
+        self.parent: dict[int, int] = {}
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._watch, name="process-tree", daemon=True)
         self._thread.start()
@@ -98,9 +105,10 @@ class ProcessTree:
             self._stop.wait(self.poll)
 
     def look(self) -> None:
-        for p in descendants(self.pid):
+        for p, pp in descendant_parents(self.pid).items():
             if p not in self.seen:
                 self.seen[p] = cmdline(p)
+                self.parent[p] = pp
 
     def stop(self) -> None:
         self._stop.set()

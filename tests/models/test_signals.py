@@ -1,4 +1,6 @@
-"""SIGTERM and Ctrl-C during ``stmplan extract``: it stops at once, keeps the shards, says how to resume."""
+"""SIGTERM and Ctrl-C during ``stmplan extract``: it stops at once, keeps the shards, says how to resume; with a
+local Dask cluster too, Ctrl-C sent to the whole process group (as a terminal does) and a signal during the
+cluster's start; a signal while the command's module is imported."""
 
 from __future__ import annotations
 
@@ -13,13 +15,13 @@ import pytest
 from models.io import load_model
 from models.transition import models_equal
 from tests.helpers import ROOT
+from tests.helpers.processes import ProcessTree
 
 
-def _extract(args, tmp_path, **kw):
+def _extract(args, tmp_path, system="tests.helpers.toy_system:Walker", **kw):
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    return subprocess.Popen([sys.executable, "-m", "planner.cli", "extract", "tests.helpers.toy_system:Walker",
-                             *args], cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            **kw)
+    return subprocess.Popen([sys.executable, "-m", "planner.cli", "extract", system, *args], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
 @pytest.mark.parametrize(("sig", "code", "name"), [(signal.SIGTERM, 143, "SIGTERM"), (signal.SIGINT, 130, "Ctrl-C")])
@@ -46,3 +48,42 @@ def test_a_signal_stops_the_extractor_keeps_its_shards_and_says_how_to_resume(tm
     assert ref.wait(timeout=120) == 0
     assert models_equal(load_model(tmp_path / "w.npz"), load_model(tmp_path / "ref.npz"), ignore_meta=("run",))
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ref.npz", "w.npz"]  # shards and locks gone
+
+
+@pytest.mark.parametrize("when", ["during the run", "during the cluster's start"])
+def test_ctrl_c_to_the_process_group_stops_a_dask_run_in_one_line(tmp_path, when):
+    """Found faults: Dask's workers printed KeyboardInterrupt tracebacks on Ctrl-C, a signal during the cluster's
+    start left a cluster that Dask's exit hook failed to close (a traceback, up to 10 s), and the close of an
+    interrupted run logged a traceback for each task in flight."""
+    args = ["--size", "7", "--delay", "0.01", "-o", "w.npz", "--dask-workers", "2", "--no-progress", "--chunk-size", "4"]
+    proc = _extract(args, tmp_path, start_new_session=True)
+    tree = ProcessTree(proc.pid)
+    deadline = time.monotonic() + 60
+    shards = tmp_path / "w.npz.shards"
+    if when == "during the run":
+        while not list(shards.glob("shard-*.json")) and time.monotonic() < deadline:
+            time.sleep(0.02)
+    else:  # the first process the cluster starts (the fork server) is there, its workers are not up yet
+        while len(tree.seen) < 2 and time.monotonic() < deadline:
+            time.sleep(0.005)
+    t0 = time.monotonic()
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    stopped = time.monotonic() - t0
+    tree.stop()
+    lines = err.strip().splitlines()
+    assert proc.returncode == 130 and stopped < 2.0, (proc.returncode, stopped, err)
+    assert len(lines) == 1 and lines[0].startswith("stmplan: interrupted by Ctrl-C"), err
+    time.sleep(1.0)
+    assert not tree.alive_now()
+
+
+def test_a_signal_while_the_command_is_imported_is_answered_in_one_line(monkeypatch, capsys):
+    from planner import cli
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt(cli.SIGTERM_INTERRUPT)
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["extract", "tests.helpers.toy_system:Walker", "-o", "x.npz"]) == 143
+    assert capsys.readouterr().err == "stmplan: interrupted by SIGTERM\n"
