@@ -1,4 +1,8 @@
-"""Atomic file writes: a temporary file in the target folder, then a rename."""
+"""Atomic file writes: a temporary file in the target folder, then a rename.
+
+A write that fails (a full disk, a file-size limit, no permission) leaves no temporary file, and its ``OSError``
+names the file it was writing (the operating system's error for a failed ``write`` names none).
+"""
 
 from __future__ import annotations
 
@@ -9,7 +13,17 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import TextIO
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_text_file"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_text_file", "naming"]
+
+
+def naming(exc: OSError, path) -> OSError:
+    """``exc`` with ``path`` as its file name when it names none (same type and errno), else ``exc`` itself.
+
+    ``str()`` of the result reads ``[Errno 27] File too large: 'm.npz'``, the CLI's one error line.
+    """
+    if exc.filename is not None or exc.errno is None:
+        return exc
+    return type(exc)(exc.errno, exc.strerror, str(path))
 
 
 def atomic_write_bytes(path, data: bytes, *, fsync: bool = True) -> Path:
@@ -31,9 +45,11 @@ def atomic_write_bytes(path, data: bytes, *, fsync: bool = True) -> Path:
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename is None:
+            raise naming(exc, path) from exc
         raise
     return path
 
@@ -60,7 +76,9 @@ def atomic_text_file(path, *, encoding: str = "utf-8") -> Iterator[TextIO]:
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename is None:
+            raise naming(exc, path) from exc
         raise

@@ -38,7 +38,6 @@ rounding in the sum. DRN carries the state-action cost exactly.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -138,15 +137,13 @@ def _strings(a: np.ndarray) -> list[str]:
 
 def _write_lines(path: Path, head: Iterable[str], columns: Sequence[np.ndarray]) -> None:
     """Write ``head`` lines, then one line per row of ``columns`` joined by spaces."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", encoding="ascii", newline="\n") as fh:
+    with atomic_text_file(path, encoding="ascii") as fh:
         for line in head:
             fh.write(line + "\n")
         n = len(columns[0]) if columns else 0
         for start in range(0, n, _CHUNK):
             parts = [_strings(c[start:start + _CHUNK]) for c in columns]
             fh.write("".join(" ".join(row) + "\n" for row in zip(*parts)))
-    os.replace(tmp, path)
 
 
 def _cost_entries(model: TransitionModel):
@@ -244,8 +241,7 @@ def export_drn(model: TransitionModel, path, *, initial: int | Sequence[int] | N
     names = [f"\taction {a} [" for a in model.actions]
     body[action_line] = [names[u] + c + "]" for u, c in zip((r % m).tolist(), _strings(model.cost.ravel()[r]))]
     body[entry_line] = ["\t\t" + j + " : " + p for j, p in zip(_strings(P.indices), _strings(P.data))]
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", encoding="ascii", newline="\n") as fh:
+    with atomic_text_file(path, encoding="ascii") as fh:
         fh.write("// Exported by stmplan (models.export.export_drn)\n")
         builder = model.meta.get("builder")
         if isinstance(builder, str) and builder.isascii() and builder.isprintable():
@@ -254,7 +250,6 @@ def export_drn(model: TransitionModel, path, *, initial: int | Sequence[int] | N
                  f"@nr_states\n{n}\n@nr_choices\n{r.size}\n@model\n")
         for start in range(0, body.size, _CHUNK):
             fh.write("\n".join(body[start:start + _CHUNK].tolist()) + "\n")
-    os.replace(tmp, path)
     return path
 
 

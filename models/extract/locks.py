@@ -7,6 +7,7 @@ import errno
 import os
 from pathlib import Path
 
+from models._atomic import naming
 from models.errors import ModelError
 
 __all__ = ["file_lock", "HELD_LOCK_FDS"]
@@ -61,8 +62,14 @@ class file_lock(contextlib.AbstractContextManager):  # noqa: N801 - used like a 
             if same:  # else the previous holder removed the file between our open and our lock: try again
                 break
             os.close(fd)
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode("ascii"))
+        try:
+            os.ftruncate(fd, 0)
+            os.write(fd, f"{os.getpid()}\n".encode("ascii"))
+        except OSError as exc:  # a full disk: released as on exit, the error naming the lock file
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.path)
+            os.close(fd)
+            raise naming(exc, self.path) from exc
         self.fd = fd
         HELD_LOCK_FDS.add(fd)
         return self
