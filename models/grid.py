@@ -86,7 +86,7 @@ class Coordinate:
                 d = float(self.default)
             except (TypeError, ValueError):
                 raise GridError(f"default of coordinate {self.name!r} must be a number, got {self.default!r}") from None
-            near = np.isclose(arr, d, rtol=0, atol=1e-12 * max(1.0, abs(d)))
+            near = np.isclose(arr, d, rtol=0, atol=1e-12 * max(1.0, abs(d))) if np.isfinite(d) else arr != arr
             if not np.any(near):
                 raise GridError(f"default {d} of coordinate {self.name!r} is not one of its values {vals}")
             object.__setattr__(self, "default", vals[int(np.flatnonzero(near)[0])])  # exactly a bin centre

@@ -15,8 +15,10 @@ it declares. See ``docs/model-format.md`` for the layout.
 from __future__ import annotations
 
 import json
+import lzma
 import math
 import re
+import tokenize
 import zipfile
 import zlib
 from pathlib import Path
@@ -40,6 +42,8 @@ _COUNTS = ("counts_data", "counts_indices", "counts_indptr")
 MAX_HEADER_BYTES = 64 << 20
 MAX_HEADER_DEPTH = 64
 _CHUNK = 1 << 20  # members are inflated in pieces of this size into their preallocated array
+_UNREADABLE_FLAGS = 0x1 | 0x20 | 0x40  # zip flag bits: encrypted, compressed patched data, strong encryption
+_COMPRESSIONS = (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED, zipfile.ZIP_BZIP2, zipfile.ZIP_LZMA)
 _JSON_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"', re.S)
 _OPENERS = np.frombuffer(b"[{", dtype=np.uint8)
 _CLOSERS = np.frombuffer(b"]}", dtype=np.uint8)
@@ -77,12 +81,16 @@ def _check_json_depth(text: str, where: str) -> None:
 def _npy_header(fh, name: str, where: str) -> tuple[tuple[int, ...], bool, np.dtype]:
     """Shape, Fortran flag and dtype from a ``.npy`` member's header; refuses object arrays."""
     version = np.lib.format.read_magic(fh)
-    if version == (1, 0):
-        shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
-    elif version == (2, 0):
-        shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
-    else:
+    if version not in ((1, 0), (2, 0)):
         raise ModelFileError(f"{where}: array {name!r} has unsupported .npy version {version}")
+    try:  # numpy parses the header's dict with tokenize and ast: a damaged one raises their errors
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+        else:
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+    except (ValueError, TypeError, SyntaxError, tokenize.TokenError, RecursionError, MemoryError) as exc:
+        raise ModelFileError(f"{where}: array {name!r} has an unreadable .npy header ({type(exc).__name__}: "
+                             f"{' '.join(str(exc).split())[:200]})") from None
     if dtype.hasobject:
         raise ModelFileError(f"{where}: array {name!r} is an object array (pickled Python objects); "
                              f"stmplan never unpickles model files")
@@ -137,6 +145,12 @@ def _members(zf: zipfile.ZipFile, where: str) -> dict[str, zipfile.ZipInfo]:
     for info in zf.infolist():
         if not info.filename.endswith(".npy"):
             raise ModelFileError(f"{where} has an unexpected member {info.filename!r}")
+        if info.flag_bits & _UNREADABLE_FLAGS:  # zipfile raises RuntimeError / NotImplementedError for these
+            raise ModelFileError(f"{where}: member {info.filename!r} is encrypted or patched (zip flags "
+                                 f"{info.flag_bits:#06x}); a model file is neither")
+        if info.compress_type not in _COMPRESSIONS:
+            raise ModelFileError(f"{where}: member {info.filename!r} uses zip compression method "
+                                 f"{info.compress_type}; stored, deflate, bzip2 and lzma are read")
         if info.filename in infos:
             raise ModelFileError(f"{where} has the member {info.filename!r} twice")
         infos[info.filename] = info
@@ -229,7 +243,8 @@ def read_model_arrays(path) -> tuple[dict, dict[str, np.ndarray]]:
         raise
     except MemoryError:
         raise ModelFileError(f"{where} needs more memory than is available for the sizes its header declares") from None
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, zlib.error, ValueError, KeyError) as exc:
+    except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, zlib.error, ValueError, KeyError, NotImplementedError,
+            lzma.LZMAError) as exc:
         raise ModelFileError(f"{where} is corrupt or truncated ({type(exc).__name__}: {exc})") from None
     except OSError as exc:
         raise ModelFileError(f"{where} cannot be read ({type(exc).__name__}: {exc})") from None

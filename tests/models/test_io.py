@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 import zipfile
 
 import numpy as np
@@ -216,6 +217,64 @@ def test_corrupt_and_truncated_files(tmp_path, mangle, match):
     path.write_bytes(mangle(good))
     with pytest.raises(ModelFileError, match=match):
         load_model(path)
+
+
+def _central_entry(data: bytes, member: str) -> int:
+    """Offset of ``member``'s central-directory record in a zip's bytes."""
+    at = data.find(b"PK\x01\x02")
+    while data[at + 46:at + 46 + len(member)] != member.encode():
+        at = data.find(b"PK\x01\x02", at + 1)
+    return at
+
+
+@pytest.mark.parametrize("field, value, match", [
+    (8, 0x0001, "is encrypted or patched"),        # flag bit 0: zipfile raised RuntimeError (password required)
+    (8, 0x0020, "is encrypted or patched"),        # flag bit 5: NotImplementedError (compressed patched data)
+    (10, 99, "compression method 99"),             # NotImplementedError (that compression method is not supported)
+])
+def test_zip_features_the_reader_cannot_read_are_a_model_file_error(tmp_path, field, value, match):
+    """Found by the fault campaign's mutated files: these bytes of a zip header leaked zipfile's own errors."""
+    data = bytearray(model_bytes(paper_maze()))
+    at = _central_entry(bytes(data), "cost.npy") + field
+    data[at:at + 2] = value.to_bytes(2, "little")
+    (tmp_path / "m.npz").write_bytes(bytes(data))
+    with pytest.raises(ModelFileError, match=match):
+        load_model(tmp_path / "m.npz")
+
+
+@pytest.mark.parametrize("text", [
+    "{'descr': '<f8', 'fortran_order': False, 'shape': (27, 6",     # TokenError: EOF in multi-line statement
+    "{'descr': '<f8', 'fortran_order': False, 'shape': (27, 6), }\x00",
+    "{'descr': '<f8', 'fortran_order': False, 'shape': (27, 6)) }",   # SyntaxError
+    "{'descr': [('a', 5)], 'fortran_order': False, 'shape': (27, 6), }",  # TypeError from the dtype
+])
+def test_a_damaged_npy_header_is_a_model_file_error(tmp_path, text):
+    """Found by a probe and the fault campaign: numpy's .npy header parser raised TokenError (tokenize)."""
+    import io as _io
+
+    members = {}
+    with zipfile.ZipFile(_io.BytesIO(model_bytes(paper_maze()))) as zf:
+        for info in zf.infolist():
+            members[info.filename] = zf.read(info)
+    blob = members["cost.npy"]
+    n = int.from_bytes(blob[8:10], "little")
+    head = text.encode("latin-1").ljust(n - 1, b" ") + b"\n"
+    members["cost.npy"] = blob[:10] + head[:n] + blob[10 + n:]
+    with zipfile.ZipFile(tmp_path / "m.npz", "w") as zf:
+        for name, b in members.items():
+            zf.writestr(name, b)
+    with pytest.raises(ModelFileError, match="'cost' has an unreadable .npy header"):
+        load_model(tmp_path / "m.npz")
+
+
+def test_a_non_finite_default_is_refused_without_a_warning(tmp_path):
+    header, arrays = arrays_of()
+    header["coordinates"][0]["default"] = float("inf")  # JSON's Infinity, which json.loads reads
+    path = write(tmp_path / "m.npz", json.dumps(header), arrays)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ModelFileError, match="default inf of coordinate 'ix' is not one of its values"):
+            load_model(path)
 
 
 def test_every_byte_flip_in_data_is_caught(tmp_path):
