@@ -70,12 +70,7 @@ def plot_fig3(result, path, *, title: str | None = None) -> Path:
                            f"max {st['max']:.0f}"), fontsize=9)
     ax.legend(loc="upper left", fontsize=8)
     ax.grid(True, which="major", alpha=0.3)
-    fig.tight_layout()
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return save_png(fig, path, dpi=120)  # atomically: a full disk leaves no half-written PNG
 
 
 def _decade(lo: float, hi: float) -> tuple[float, float]:

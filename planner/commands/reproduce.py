@@ -56,6 +56,7 @@ def run(args) -> int:
     res = run_reproduce(opts)
     failed = res.get("failed_stages") or {}
     if failed:
-        raise StmplanError(f"{len(failed)} stage(s) failed ({', '.join(failed)}); {Path(args.out) / 'report.md'} shows "
-                           "their claims as 'differs' with the error")
+        first, why = next(iter(failed.items()))
+        raise StmplanError(f"{len(failed)} stage(s) failed ({', '.join(failed)}); {first}: {why[:300]}; "
+                           f"{Path(args.out) / 'report.md'} shows their claims as 'differs' with the error")
     return 0

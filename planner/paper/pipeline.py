@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from models._atomic import atomic_write_text
 from models.cache import package_versions
 from models.jsonable import jsonable
 from models.scara.config import ScaraConfig
@@ -143,8 +144,8 @@ def run_reproduce(options: ReproduceOptions | None = None) -> dict[str, Any]:
     res["failed_stages"] = dict(st.failed)
     res["total_seconds"] = round(time.perf_counter() - st.t0, 2)
     data = jsonable(res)
-    (out / "results.json").write_text(json.dumps(data, indent=2) + "\n")
-    (out / "report.md").write_text(render_report(data))  # derived from exactly what results.json holds
+    atomic_write_text(out / "results.json", json.dumps(data, indent=2) + "\n")  # complete or absent (a full disk)
+    atomic_write_text(out / "report.md", render_report(data))  # derived from exactly what results.json holds
     log(f"done in {res['total_seconds']:.1f} s: {out / 'report.md'}"
         + (f" (failed stages: {', '.join(st.failed)})" if st.failed else ""))
     return res

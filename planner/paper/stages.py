@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 import reduction
+from models._atomic import atomic_write_text
 from models.maze import paper_maze
 from models.scara.closed_loop import run_closed_loop
 from models.scara.config import wall_rectangles
@@ -115,7 +116,7 @@ def reduce_stage(model, planner, out: Path):
     d = {**rep.to_json(candidates=False), "paper_candidate": _paper_candidate(rep, model),
          "planner_seconds": rplanner.solve_seconds, "reduced_solve_seconds": rplanner.result.stats.seconds,
          "J_equal": bool(np.array_equal(rplanner.J, planner.J))}
-    (out / "reduction_k1.txt").write_text(rep.table() + "\n")
+    atomic_write_text(out / "reduction_k1.txt", rep.table() + "\n")
     return rplanner, d
 
 
@@ -212,7 +213,7 @@ def statistical_stage(o: ReproduceOptions, config, k: int, out: Path) -> dict[st
     model, cpath, hit = cached.model, cached.path, cached.hit
     model.save(out / f"scara_k{k}.npz")
     rep = reduction.search(model, mode="statistical")
-    (out / f"reduction_k{k}.txt").write_text(rep.table() + "\n")
+    atomic_write_text(out / f"reduction_k{k}.txt", rep.table() + "\n")
     d = {**rep.to_json(candidates=True), "paper_candidate": _paper_candidate(rep, model), "samples": k, "cache": str(cpath), "cache_hit": hit,
          "n_states": model.n_states, "deterministic": model.is_deterministic,
          "extract_seconds": model.meta.get("run", {}).get("seconds")}

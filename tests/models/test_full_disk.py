@@ -65,3 +65,29 @@ def test_a_lock_that_cannot_be_written_names_its_file_and_is_released(tmp_path):
     assert not lock.exists()
     with file_lock(lock, "output 'm.npz'"):  # not held by anyone
         assert lock.read_text().strip().isdigit()
+
+
+def test_the_learning_figure_past_the_limit_leaves_no_partial_png(tmp_path):
+    """``stmplan reproduce`` wrote fig3 with ``savefig(path)``, and results.json, report.md and reduction_k1.txt with
+    ``write_text``: a full disk left them half-written. They go through models._atomic now."""
+    from types import SimpleNamespace
+
+    from planner.figures_learning import plot_fig3
+
+    result = SimpleNamespace(episodes_full=[40.0, 90.0, 300.0], episodes_reduced=[2.0, 3.0, 5.0],
+                             settings={"learner": "q", "epsilon": 0.1, "criterion": "policy"},
+                             ratio={"min": 18.0, "median": 30.0, "mean": 40.0, "max": 60.0})
+    target = tmp_path / "fig3.png"
+    with _file_size_limit(2000), pytest.raises(OSError) as err:
+        plot_fig3(result, target)
+    _too_large(err, target)
+    assert list(tmp_path.iterdir()) == []
+    assert plot_fig3(result, target).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_reproduce_pipeline_writes_only_through_the_atomic_writers():
+    from tests.helpers import ROOT
+
+    for path in sorted((ROOT / "planner" / "paper").glob("*.py")):
+        text = path.read_text(encoding="utf-8")
+        assert ".write_text(" not in text and ".savefig(" not in text, path.name

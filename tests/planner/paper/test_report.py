@@ -341,4 +341,4 @@ def test_reproduce_exits_non_zero_when_a_stage_failed(monkeypatch, tmp_path, cap
     monkeypatch.setattr(pipeline, "run_reproduce", lambda o: {"failed_stages": {"maze": "RuntimeError: x"}})
     assert main(["reproduce", "--out", str(tmp_path)]) != 0
     err = capsys.readouterr().err
-    assert "1 stage(s) failed (maze)" in err and "report.md" in err
+    assert "1 stage(s) failed (maze); maze: RuntimeError: x;" in err and "report.md" in err
