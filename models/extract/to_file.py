@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from models.extract import ShardWarning, extract, file_lock, remove_shards
+from models.extract.workers import deferred_signals
 from models.system import System
 from models.transition import TransitionModel
 
@@ -107,27 +108,6 @@ def extract_to_file(system: System, out, *, samples: int = 1, seed: int = 0, wor
 
 
 @contextlib.contextmanager
-def _signals_deferred():
-    """Ctrl-C and SIGTERM noted, not acted on, while a local Dask cluster starts; acted on after (main thread only).
-
-    A signal that cut the cluster's start in half left a cluster that Dask's exit hook then failed to close, with
-    a traceback; noted here, it is raised again once the cluster is up, and the caller closes the cluster.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    noted: list[int] = []
-    old = {sig: signal.signal(sig, lambda signum, frame: noted.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-        if noted:
-            signal.raise_signal(noted[0])  # its own handler now: KeyboardInterrupt (the CLI's for SIGTERM)
-
-
-@contextlib.contextmanager
 def _quiet_dask_logs():
     """Dask's own error logs left unsaid while the cluster of a stopped run closes.
 
@@ -179,7 +159,7 @@ class _executor:  # noqa: N801 - used like a function: ``with _executor(...) as 
         import dask
 
         try:
-            with _signals_deferred():
+            with deferred_signals():
                 _forkserver_ignoring_ctrl_c()
                 self.config = dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
                 self.cluster = LocalCluster(n_workers=self.dask_workers, threads_per_worker=1, processes=True,
@@ -192,7 +172,7 @@ class _executor:  # noqa: N801 - used like a function: ``with _executor(...) as 
 
     def __exit__(self, exc_type, exc, tb) -> None:
         # A signal while closing would leave a half-closed cluster to Dask's exit hook (10 s, a traceback).
-        with _signals_deferred(), _quiet_dask_logs() if exc_type is not None else contextlib.nullcontext():
+        with deferred_signals(), _quiet_dask_logs() if exc_type is not None else contextlib.nullcontext():
             if self.client is not None:
                 self.client.close()
             if self.cluster is not None:

@@ -22,7 +22,7 @@ from models.system import StepResult, System, identity_digest
 from models.vertices import interpolate
 
 __all__ = ["worker_simulator", "die_with_parent", "init_worker", "one_sample", "run_chunk", "WorkerPool",
-           "MAX_POOL_RESTARTS"]
+           "MAX_POOL_RESTARTS", "deferred_signals"]
 
 _PARENT_POLL_S = 1.0
 #: How many times in one run :class:`WorkerPool` starts a new pool after a worker died.
@@ -65,9 +65,11 @@ def init_worker(system: System, parent_pid: int) -> None:
     """Initializer of the default pool's processes: drop inherited locks, die with the parent, build the simulator.
 
     A worker ignores SIGINT: Ctrl-C in a terminal reaches the whole process group, and the extractor, not each
-    worker, answers it (the workers then die with it).
+    worker, answers it (the workers then die with it). SIGTERM ends a worker (the default, not a handler the
+    extractor's process had when it forked).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the CLI's handler, inherited through fork
     for fd in list(HELD_LOCK_FDS):
         with contextlib.suppress(OSError):
             os.close(fd)
@@ -140,6 +142,28 @@ class InlineExecutor(Executor):
         return fut
 
 
+@contextlib.contextmanager
+def deferred_signals():
+    """Ctrl-C and SIGTERM noted, not acted on, during the block; acted on after it (in the main thread only).
+
+    For what a signal must not cut in half: a local Dask cluster's start or close (a half-started one made Dask's
+    exit hook fail with a traceback) and a pool's fork of its workers (an interrupt raised in ``os.fork``'s
+    after-fork hooks is ignored, and was lost). Elsewhere, e.g. in a worker thread, the block runs as it is.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    noted: list[int] = []
+    old = {sig: signal.signal(sig, lambda signum, frame: noted.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+        if noted:
+            signal.raise_signal(noted[0])  # its own handler now: KeyboardInterrupt (the CLI's for SIGTERM)
+
+
 class WorkerPool(Executor):
     """The extractor's own process pool (workers from :func:`init_worker`), started again when a worker dies.
 
@@ -164,6 +188,7 @@ class WorkerPool(Executor):
         self._options = {"max_workers": n_workers, "initializer": init_worker, "initargs": (system, os.getpid())}
         self._lock = threading.Lock()
         self._pool = ProcessPoolExecutor(**self._options)
+        self._unstarted = {self._pool}
         self._closed = False
         self._retries: queue.SimpleQueue = queue.SimpleQueue()
         self._respawner = threading.Thread(target=self._respawn, name="stmplan-pool-respawn", daemon=True)
@@ -183,7 +208,12 @@ class WorkerPool(Executor):
                     raise RuntimeError("cannot schedule new futures after shutdown")
                 pool = self._pool
             try:
-                inner = pool.submit(fn, *args, **kwargs)
+                if pool in self._unstarted:  # the first call forks the workers
+                    self._unstarted.discard(pool)
+                    with deferred_signals():
+                        inner = pool.submit(fn, *args, **kwargs)
+                else:
+                    inner = pool.submit(fn, *args, **kwargs)
                 break
             except BrokenProcessPool as exc:  # broken before this call: a new pool, or the end
                 if not self._restart(pool):
@@ -227,6 +257,7 @@ class WorkerPool(Executor):
             self.restarts += 1
             broken.shutdown(wait=False)
             self._pool = ProcessPoolExecutor(**self._options)
+            self._unstarted.add(self._pool)
             return True
 
     def _failed(self, exc: BaseException) -> ExtractionFailed:

@@ -87,3 +87,34 @@ def test_a_signal_while_the_command_is_imported_is_answered_in_one_line(monkeypa
     monkeypatch.setattr(cli, "build_parser", interrupted)
     assert cli.main(["extract", "tests.helpers.toy_system:Walker", "-o", "x.npz"]) == 143
     assert capsys.readouterr().err == "stmplan: interrupted by SIGTERM\n"
+
+
+def test_a_sigterm_while_the_pool_forks_its_workers_is_not_lost(tmp_path):
+    """Found by the fault campaign (``stmplan reproduce --workers 108``): the interrupt raised in ``os.fork``'s
+    after-fork hooks is ignored ("Exception ignored in: _releaseLock"), so the run went on to its end."""
+    from tests.helpers.processes import children
+
+    proc = _extract(["--size", "7", "--delay", "0.01", "-o", "w.npz", "--workers", "32", "--no-progress"], tmp_path)
+    deadline = time.monotonic() + 60
+    while len(children(proc.pid)) < 3 and time.monotonic() < deadline:
+        time.sleep(0.001)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert err.count("\n") == 1 and err.startswith("stmplan: interrupted by SIGTERM"), err
+    assert not (tmp_path / "w.npz").exists()
+
+
+def test_deferred_signals_act_once_the_block_is_done():
+    from models.extract.workers import deferred_signals
+
+    got = []
+    previous = signal.signal(signal.SIGTERM, lambda s, f: got.append(s))
+    try:
+        with deferred_signals():
+            signal.raise_signal(signal.SIGTERM)
+            signal.raise_signal(signal.SIGTERM)
+            assert got == []
+        assert got == [signal.SIGTERM]
+    finally:
+        signal.signal(signal.SIGTERM, previous)
