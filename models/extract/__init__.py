@@ -32,7 +32,9 @@ This module imports no system package.
 The package's modules, each one job: :mod:`~models.extract.locks` (one run per output and shard
 folder), :mod:`~models.extract.workers` (the worker side), :mod:`~models.extract.shards` (manifest,
 shards, resume, removal), :mod:`~models.extract.explore` (the exploration and its bookkeeping),
-:mod:`~models.extract.build` (samples -> model); this file holds :func:`extract`, the driver.
+:mod:`~models.extract.build` (samples -> model), :mod:`~models.extract.batch` (the columnar path),
+:mod:`~models.extract.to_file` (the CLI's whole job) and :mod:`~models.extract.dask_host` (a local Dask cluster in
+a process of its own); this file holds :func:`extract`, the driver.
 """
 
 from __future__ import annotations

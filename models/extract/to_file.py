@@ -10,20 +10,22 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import multiprocessing.forkserver
-import signal
+import subprocess
 import sys
-import threading
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
+from models.errors import ExtractionFailed, StmplanError
 from models.extract import ShardWarning, extract, file_lock, remove_shards
+from models.extract.dask_host import read_address, start_host
 from models.extract.workers import deferred_signals
 from models.system import System
 from models.transition import TransitionModel
 
 __all__ = ["ExtractionReport", "extract_to_file", "default_shard_dir"]
+
+_CLIENT_TIMEOUT_S = 5.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,76 +109,73 @@ def extract_to_file(system: System, out, *, samples: int = 1, seed: int = 0, wor
     return ExtractionReport(model, out, shard_dir, tuple(kept), tuple(shard_warnings))
 
 
-@contextlib.contextmanager
-def _quiet_dask_logs():
-    """Dask's own error logs left unsaid while the cluster of a stopped run closes.
+def _silence_dask_logs() -> dict[str, int]:
+    """Dask's and tornado's loggers set to CRITICAL; returns their levels before.
 
-    Each task still in flight when the client closes logs an error with a traceback (from Dask's and tornado's
-    threads); the run has already said in one line why it stopped.
+    While stmplan runs on a Dask cluster it reports what fails, in one line; Dask's client logs an error with a
+    traceback for each task in flight when a run stops, the cluster dies or a worker is lost.
     """
-    loggers = [logging.getLogger(name) for name in ("distributed", "tornado.application")]
-    levels = [lg.level for lg in loggers]
-    for lg in loggers:
-        lg.setLevel(logging.CRITICAL)
-    try:
-        yield
-    finally:
-        for lg, level in zip(loggers, levels):
-            lg.setLevel(level)
-
-
-def _forkserver_ignoring_ctrl_c() -> None:
-    """Start multiprocessing's fork server with SIGINT ignored, so that Dask workers forked from it ignore Ctrl-C.
-
-    Ctrl-C in a terminal reaches the whole process group; the extractor answers it (and closes the cluster), a
-    worker would only print a traceback. An ignored signal stays ignored through fork and exec, and the fork
-    server hands its children the disposition it started with.
-    """
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if threading.current_thread() is threading.main_thread() \
-        else None
-    try:
-        multiprocessing.forkserver.ensure_running()
-    finally:
-        if previous is not None:
-            signal.signal(signal.SIGINT, previous)
+    names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] in ("distributed", "tornado")]
+    levels = {}
+    for name in {"distributed", "tornado", *names}:  # Dask's logging config sets its modules' levels one by one
+        levels[name] = logging.getLogger(name).level
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    return levels
 
 
 class _executor:  # noqa: N801 - used like a function: ``with _executor(...) as (executor, workers):``
-    """The executor of a run: None (the extractor's own process pool), or a Dask client's, closed on exit."""
+    """The executor of a run: None (the extractor's own process pool), or a Dask client's, closed on exit.
+
+    ``dask_workers``: a local cluster in a process of its own (:mod:`models.extract.dask_host`), closed when the
+    run ends or the extractor dies.
+    """
 
     def __init__(self, scheduler, dask_workers, workers) -> None:
         self.scheduler, self.dask_workers, self.workers = scheduler, dask_workers, workers
-        self.client = self.cluster = self.config = None
+        self.client = self.host = None
+        self.log_levels: dict[str, int] = {}
 
     def __enter__(self):
         if not (self.scheduler or self.dask_workers):
             return None, self.workers
-        from distributed import Client, LocalCluster
+        from distributed import Client
 
+        self.log_levels = _silence_dask_logs()
         if self.scheduler:
             self.client = Client(self.scheduler)
             return self.client.get_executor(), max(1, len(self.client.scheduler_info().get("workers", {})))
-        import dask
-
         try:
-            with deferred_signals():
-                _forkserver_ignoring_ctrl_c()
-                self.config = dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"})
-                self.cluster = LocalCluster(n_workers=self.dask_workers, threads_per_worker=1, processes=True,
-                                            dashboard_address=None, silence_logs=logging.ERROR)
-                self.client = Client(self.cluster)
-        except BaseException:  # Ctrl-C or SIGTERM noted during the start arrives here: close what was started
+            self.host = start_host(self.dask_workers)
+            try:
+                address = read_address(self.host)
+            except RuntimeError as exc:
+                raise ExtractionFailed(f"the local Dask cluster of {self.dask_workers} workers did not start: "
+                                       f"{exc}") from None
+            with deferred_signals():  # a client cut in half would leave its threads to Dask's exit hook
+                # the scheduler is local: a client that loses it (the host killed) gives up after 5 s, not 30
+                self.client = Client(address, timeout=_CLIENT_TIMEOUT_S)
+        except BaseException:
             self.__exit__(*sys.exc_info())
             raise
         return self.client.get_executor(), self.dask_workers
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        # A signal while closing would leave a half-closed cluster to Dask's exit hook (10 s, a traceback).
-        with deferred_signals(), _quiet_dask_logs() if exc_type is not None else contextlib.nullcontext():
-            if self.client is not None:
-                self.client.close()
-            if self.cluster is not None:
-                self.cluster.close()
-        if self.config is not None:
-            self.config.__exit__(None, None, None)
-            self.config = None
+        client, self.client = self.client, None
+        with deferred_signals():
+            if client is not None:
+                client.close()
+        for name, level in self.log_levels.items():
+            logging.getLogger(name).setLevel(level)
+        host, self.host = self.host, None
+        if host is None:
+            return
+        died = host.poll()
+        with contextlib.suppress(OSError):  # its stdin closes: it closes the cluster and exits
+            host.stdin.close()
+        if exc_type is None:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                host.wait(timeout=30)
+        elif died is not None and not issubclass(exc_type, (KeyboardInterrupt, StmplanError)):
+            # the cluster's process was killed (the OOM killer, kill -9): whatever Dask raised, say that
+            raise ExtractionFailed(f"the process of the local Dask cluster died (exit code {died}); the shards "
+                                   f"written so far are kept for resume") from exc

@@ -305,6 +305,39 @@ def test_a_dask_worker_killed_mid_run_still_gives_the_identical_model(tmp_path):
     _same(reference, model)
 
 
+def test_a_killed_dask_cluster_is_one_line_and_the_extractor_leaves_no_process(tmp_path):
+    """``--dask-workers``: the cluster's host process killed (the OOM killer) ends the run in one line, not with
+    Dask's CancelledError as an internal error; the extractor killed takes the host and its workers with it."""
+    from tests.helpers.processes import ProcessTree
+
+    reference = _reference(size=6)
+    args = [SPEC, "-o", "m.npz", "--size", "6", "--samples", "2", "--seed", "3", "--dask-workers", "2", "--chunk-size",
+            "4", "--delay", "0.02", "--no-progress"]
+    shards = tmp_path / "m.npz.shards"
+    for victim in ("host", "extractor"):
+        before = len(list(shards.glob("shard-*.json")))
+        proc = _cli(*args, *(["--resume"] if victim == "extractor" else []), cwd=tmp_path)
+        tree = ProcessTree(proc.pid)
+        try:
+            wait_for(lambda n=before: len(list(shards.glob("shard-*.json"))) >= n + 3, 60, "three new shards")
+            tree.look()
+            host = next(p for p, cmd in tree.seen.items() if "models.extract.dask_host" in cmd)
+            os.kill(host if victim == "host" else proc.pid, signal.SIGKILL)
+            _, err = proc.communicate(timeout=60)
+        finally:
+            tree.stop()
+            if proc.poll() is None:
+                proc.kill()
+        if victim == "host":
+            assert proc.returncode == 1 and err.count("\n") == 1, err
+            assert err.startswith("stmplan: error: the process of the local Dask cluster died (exit code -9)")
+        wait_for(lambda t=tree: not t.alive_now(), 10, f"the processes of the run {tree.seen} to exit")
+    resumed = _cli(*args[:-3], "--no-progress", "--resume", cwd=tmp_path)
+    _, err = resumed.communicate(timeout=120)
+    assert resumed.returncode == 0, err
+    _same(reference, load_model(tmp_path / "m.npz"))
+
+
 def test_the_schedulers_tasks_go_when_the_client_is_killed(tmp_path):
     reference = _reference(size=6)
     out = tmp_path / "m.npz"
