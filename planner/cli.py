@@ -10,6 +10,7 @@ Errors print one line ``stmplan: error: ...`` and exit non-zero; set
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
 import os
 import signal
@@ -58,46 +59,58 @@ def build_parser(command: str | None = None, argv: list[str] | None = None) -> a
 def main(argv: list[str] | None = None) -> int:
     """Run ``stmplan``; returns the exit status."""
     argv = sys.argv[1:] if argv is None else list(argv)
-    previous = signal.signal(signal.SIGTERM, _terminated)
+    signalled: list[int] = []  # what a library turned a KeyboardInterrupt into is still the interruption
+    previous = {sig: signal.signal(sig, functools.partial(_interrupt, signalled)) for sig in (signal.SIGINT,
+                                                                                             signal.SIGTERM)}
     try:  # the parser imports the command's module: a signal then is answered like one during the run
         args = build_parser(command_of(argv), argv).parse_args(argv)
         args.argv = argv
         return int(args.func(args) or 0)
     except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM: stop now, say how to go on
-        term = exc.args[:1] == (SIGTERM_INTERRUPT,)
-        hint = getattr(exc, "hint", "")
-        print(f"stmplan: interrupted by {'SIGTERM' if term else 'Ctrl-C'}" + (f"; {hint}" if hint else ""),
-              file=sys.stderr)
-        return 143 if term else 130
+        return _interrupted(exc.args[:1] == (SIGTERM_INTERRUPT,), getattr(exc, "hint", ""))
     except BrokenPipeError:  # e.g. `stmplan maze | head`: the reader left, nothing to report
         try:
             sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - keep the interpreter's final flush quiet
         except OSError:
             pass
         return 0
-    except (StmplanError, OSError) as exc:  # bad input, bad options, a file or disk problem: one line
+    except Exception as exc:  # noqa: BLE001 - one line whatever it is
+        if signalled and not os.environ.get("STMPLAN_DEBUG"):  # e.g. numpy's import made Ctrl-C an ImportError
+            return _interrupted(signalled[0] == signal.SIGTERM, "")
         if os.environ.get("STMPLAN_DEBUG"):
             raise
-        print(f"stmplan: error: {_first_line(exc)}", file=sys.stderr)
-        return 1
-    except Exception as exc:  # noqa: BLE001 - a bug: still one line, named as such, with the way to see more
-        if os.environ.get("STMPLAN_DEBUG"):
-            raise
-        print(f"stmplan: error: internal error {type(exc).__name__}: {_first_line(exc)} (STMPLAN_DEBUG=1 shows "
-              f"the traceback)", file=sys.stderr)
+        if isinstance(exc, (StmplanError, OSError)):  # bad input, bad options, a file or disk problem
+            print(f"stmplan: error: {_first_line(exc)}", file=sys.stderr)
+        else:  # a bug: still one line, named as such, with the way to see more
+            print(f"stmplan: error: internal error {type(exc).__name__}: {_first_line(exc)} (STMPLAN_DEBUG=1 shows "
+                  f"the traceback)", file=sys.stderr)
         return 1
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 #: The argument of the KeyboardInterrupt that SIGTERM raises (Ctrl-C's has none).
 SIGTERM_INTERRUPT = "SIGTERM"
 
 
-def _terminated(signum, frame) -> None:
-    """SIGTERM as Ctrl-C: a KeyboardInterrupt in the main thread, so that every ``finally`` runs."""
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process at once
-    raise KeyboardInterrupt(SIGTERM_INTERRUPT)
+def _interrupt(signalled: list[int], signum, frame) -> None:
+    """Ctrl-C, and SIGTERM as Ctrl-C: a KeyboardInterrupt in the main thread, so that every ``finally`` runs."""
+    signalled.append(signum)
+    if signum == signal.SIGTERM:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process at once
+        raise KeyboardInterrupt(SIGTERM_INTERRUPT)
+    raise KeyboardInterrupt
+
+
+def _interrupted(term: bool, hint: str) -> int:
+    """The one line of an interrupted run; its exit status (143 for SIGTERM, 130 for Ctrl-C)."""
+    # A Ctrl-C that lands in code run by a string exec (a dataclass or namedtuple being built while a module is
+    # imported) sets CPython's "unhandled KeyboardInterrupt" flag even though it is handled here; under
+    # `python -m` the process then ends killed by SIGINT (-2), not with 130. A string exec resets the flag.
+    exec("")  # noqa: S102
+    print(f"stmplan: interrupted by {'SIGTERM' if term else 'Ctrl-C'}" + (f"; {hint}" if hint else ""), file=sys.stderr)
+    return 143 if term else 130
 
 
 def _first_line(exc: BaseException) -> str:

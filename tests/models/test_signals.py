@@ -52,9 +52,10 @@ def test_a_signal_stops_the_extractor_keeps_its_shards_and_says_how_to_resume(tm
 
 @pytest.mark.parametrize("when", ["during the run", "during the cluster's start"])
 def test_ctrl_c_to_the_process_group_stops_a_dask_run_in_one_line(tmp_path, when):
-    """Found faults: Dask's workers printed KeyboardInterrupt tracebacks on Ctrl-C, a signal during the cluster's
-    start left a cluster that Dask's exit hook failed to close (a traceback, up to 10 s), and the close of an
-    interrupted run logged a traceback for each task in flight."""
+    """Found faults: Dask's workers printed KeyboardInterrupt tracebacks on Ctrl-C (they now run under a host
+    process in a session of its own), a signal during the cluster's start left a cluster that Dask's exit hook
+    failed to close (a traceback, up to 10 s), and the close of an interrupted run logged a traceback for each task
+    in flight."""
     args = ["--size", "7", "--delay", "0.01", "-o", "w.npz", "--dask-workers", "2", "--no-progress", "--chunk-size", "4"]
     proc = _extract(args, tmp_path, start_new_session=True)
     tree = ProcessTree(proc.pid)
@@ -63,8 +64,8 @@ def test_ctrl_c_to_the_process_group_stops_a_dask_run_in_one_line(tmp_path, when
     if when == "during the run":
         while not list(shards.glob("shard-*.json")) and time.monotonic() < deadline:
             time.sleep(0.02)
-    else:  # the first process the cluster starts (the fork server) is there, its workers are not up yet
-        while len(tree.seen) < 2 and time.monotonic() < deadline:
+    else:  # the cluster's host process is there, its workers are not up yet
+        while not tree.seen and time.monotonic() < deadline:
             time.sleep(0.005)
     t0 = time.monotonic()
     os.killpg(proc.pid, signal.SIGINT)
@@ -74,7 +75,9 @@ def test_ctrl_c_to_the_process_group_stops_a_dask_run_in_one_line(tmp_path, when
     lines = err.strip().splitlines()
     assert proc.returncode == 130 and stopped < 2.0, (proc.returncode, stopped, err)
     assert len(lines) == 1 and lines[0].startswith("stmplan: interrupted by Ctrl-C"), err
-    time.sleep(1.0)
+    deadline = time.monotonic() + 5  # the cluster's host finishes its start, then closes it: no process stays
+    while tree.alive_now() and time.monotonic() < deadline:
+        time.sleep(0.05)
     assert not tree.alive_now()
 
 
@@ -118,3 +121,36 @@ def test_deferred_signals_act_once_the_block_is_done():
         assert got == [signal.SIGTERM]
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def test_ctrl_c_in_code_run_by_a_string_exec_still_exits_130_under_python_m(tmp_path):
+    """Found by the fault campaign (Ctrl-C 0.1-0.2 s after the start): `python -m planner.cli` printed the line,
+    then ended killed by SIGINT (-2). A Ctrl-C inside a string exec (a dataclass being built during an import) sets
+    CPython's "unhandled KeyboardInterrupt" flag, which `python -m` honours at exit even when it was handled."""
+    (tmp_path / "ctrl_c_main.py").write_text(
+        "from planner import cli\n"
+        "def interrupted(*a, **k):\n"
+        "    exec('raise KeyboardInterrupt')  # what Ctrl-C does inside a dataclass's generated code\n"
+        "cli.build_parser = interrupted\n"
+        "raise SystemExit(cli.main(['maze']))\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    proc = subprocess.run([sys.executable, "-m", "ctrl_c_main"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 130 and proc.stderr == "stmplan: interrupted by Ctrl-C\n", (proc.returncode, proc.stderr)
+
+
+def test_ctrl_c_that_a_library_turns_into_another_error_is_still_the_interruption(monkeypatch, capsys):
+    """Found by the fault campaign (Ctrl-C 40 ms after the start): numpy's import turned the KeyboardInterrupt into
+    ``ImportError: ... PyCapsule_Import could not import module "datetime"``, shown as an internal error."""
+    from planner import cli
+
+    def importing(*a, **k):
+        try:
+            signal.raise_signal(signal.SIGINT)
+        except KeyboardInterrupt:
+            raise ImportError('PyCapsule_Import could not import module "datetime"') from None
+
+    monkeypatch.setattr(cli, "build_parser", importing)
+    assert cli.main(["extract", "tests.helpers.toy_system:Walker", "-o", "x.npz"]) == 130
+    assert capsys.readouterr().err == "stmplan: interrupted by Ctrl-C\n"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handlers are given back
