@@ -8,15 +8,24 @@ and on success removes only the shard files it wrote (:func:`models.extract.remo
 
 from __future__ import annotations
 
+import contextlib
+import logging
+import subprocess
+import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
+from models.errors import ExtractionFailed, StmplanError
 from models.extract import ShardWarning, extract, file_lock, remove_shards
+from models.extract.dask_host import read_address, start_host
+from models.extract.workers import deferred_signals
 from models.system import System
 from models.transition import TransitionModel
 
 __all__ = ["ExtractionReport", "extract_to_file", "default_shard_dir"]
+
+_CLIENT_TIMEOUT_S = 5.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,30 +109,73 @@ def extract_to_file(system: System, out, *, samples: int = 1, seed: int = 0, wor
     return ExtractionReport(model, out, shard_dir, tuple(kept), tuple(shard_warnings))
 
 
+def _silence_dask_logs() -> dict[str, int]:
+    """Dask's and tornado's loggers set to CRITICAL; returns their levels before.
+
+    While stmplan runs on a Dask cluster it reports what fails, in one line; Dask's client logs an error with a
+    traceback for each task in flight when a run stops, the cluster dies or a worker is lost.
+    """
+    names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] in ("distributed", "tornado")]
+    levels = {}
+    for name in {"distributed", "tornado", *names}:  # Dask's logging config sets its modules' levels one by one
+        levels[name] = logging.getLogger(name).level
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    return levels
+
+
 class _executor:  # noqa: N801 - used like a function: ``with _executor(...) as (executor, workers):``
-    """The executor of a run: None (the extractor's own process pool), or a Dask client's, closed on exit."""
+    """The executor of a run: None (the extractor's own process pool), or a Dask client's, closed on exit.
+
+    ``dask_workers``: a local cluster in a process of its own (:mod:`models.extract.dask_host`), closed when the
+    run ends or the extractor dies.
+    """
 
     def __init__(self, scheduler, dask_workers, workers) -> None:
         self.scheduler, self.dask_workers, self.workers = scheduler, dask_workers, workers
-        self.client = self.cluster = None
+        self.client = self.host = None
+        self.log_levels: dict[str, int] = {}
 
     def __enter__(self):
         if not (self.scheduler or self.dask_workers):
             return None, self.workers
-        from distributed import Client, LocalCluster
+        from distributed import Client
 
+        self.log_levels = _silence_dask_logs()
         if self.scheduler:
             self.client = Client(self.scheduler)
-            n = max(1, len(self.client.scheduler_info().get("workers", {})))
-        else:
-            self.cluster = LocalCluster(n_workers=self.dask_workers, threads_per_worker=1, processes=True,
-                                        dashboard_address=None)
-            self.client = Client(self.cluster)
-            n = self.dask_workers
-        return self.client.get_executor(), n
+            return self.client.get_executor(), max(1, len(self.client.scheduler_info().get("workers", {})))
+        try:
+            self.host = start_host(self.dask_workers)
+            try:
+                address = read_address(self.host)
+            except RuntimeError as exc:
+                raise ExtractionFailed(f"the local Dask cluster of {self.dask_workers} workers did not start: "
+                                       f"{exc}") from None
+            with deferred_signals():  # a client cut in half would leave its threads to Dask's exit hook
+                # the scheduler is local: a client that loses it (the host killed) gives up after 5 s, not 30
+                self.client = Client(address, timeout=_CLIENT_TIMEOUT_S)
+        except BaseException:
+            self.__exit__(*sys.exc_info())
+            raise
+        return self.client.get_executor(), self.dask_workers
 
-    def __exit__(self, *exc) -> None:
-        if self.client is not None:
-            self.client.close()
-        if self.cluster is not None:
-            self.cluster.close()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        client, self.client = self.client, None
+        with deferred_signals():
+            if client is not None:
+                client.close()
+        for name, level in self.log_levels.items():
+            logging.getLogger(name).setLevel(level)
+        host, self.host = self.host, None
+        if host is None:
+            return
+        died = host.poll()
+        with contextlib.suppress(OSError):  # its stdin closes: it closes the cluster and exits
+            host.stdin.close()
+        if exc_type is None:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                host.wait(timeout=30)
+        elif died is not None and not issubclass(exc_type, (KeyboardInterrupt, StmplanError)):
+            # the cluster's process was killed (the OOM killer, kill -9): whatever Dask raised, say that
+            raise ExtractionFailed(f"the process of the local Dask cluster died (exit code {died}); the shards "
+                                   f"written so far are kept for resume") from exc
