@@ -119,10 +119,11 @@ def test_a_killed_pool_worker_costs_only_its_chunks_and_the_model_is_the_same(tm
     """A found fault: a worker killed by SIGKILL (or the OOM killer) ended the run with BrokenProcessPool."""
     reference = _reference(size=6)
     killed = []
+    before = set(children(os.getpid()))  # earlier tests' helpers (a resource tracker) are no pool workers
 
     def kill_a_worker(n):
         if n == 3:
-            pid = sorted(children(os.getpid()))[0]
+            pid = sorted(set(children(os.getpid())) - before)[0]
             os.kill(pid, signal.SIGKILL)
             killed.append(pid)
 

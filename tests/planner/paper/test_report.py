@@ -336,9 +336,9 @@ def test_a_failing_stage_is_reported_and_the_run_goes_on(monkeypatch, tmp_path):
 
 def test_reproduce_exits_non_zero_when_a_stage_failed(monkeypatch, tmp_path, capsys):
     from planner.cli import main
-    from planner.paper import pipeline
+    from planner.commands import reproduce as command
 
-    monkeypatch.setattr(pipeline, "run_reproduce", lambda o: {"failed_stages": {"maze": "RuntimeError: x"}})
+    monkeypatch.setattr(command, "run_reproduce", lambda o: {"failed_stages": {"maze": "RuntimeError: x"}})
     assert main(["reproduce", "--out", str(tmp_path)]) != 0
     err = capsys.readouterr().err
     assert "1 stage(s) failed (maze); maze: RuntimeError: x;" in err and "report.md" in err
