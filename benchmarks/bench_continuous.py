@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import sys
 import time
@@ -342,7 +343,8 @@ def _plot_gym(path: Path, fig: dict, q_learning) -> None:
         for d in (d for d in fig.values() if d["env_id"] == env_id):
             marker = "o" if d["scheme"] == "vertices" else "s"
             ax.scatter(d["frames"], d["mean_return"], marker=marker, s=50,
-                       label=f"ours: {d['scheme']}, {d['controller']}")
+                       label=f"ours: {d['scheme']}, {d['controller']}"
+                       + (f" depth {d['depth']}" if d["controller"] == "lookahead" else ""))
         for name, ret, steps in ZOO[env_id]:
             ax.scatter(steps, ret, marker="x", s=50, label=f"zoo {name} (cited; episode steps)")
         ax.axhline(GYM_SOLVED[env_id], color="0.5", ls="--", lw=1, label="Gym's solved threshold")
@@ -361,6 +363,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="small sizes, one repeat: a smoke run (provisional)")
     ap.add_argument("--out", default="out/bench_continuous", help="figures folder")
     add_result_options(ap)
+    logging.getLogger("drake").setLevel(logging.WARNING)  # FittedValueIteration logs four INFO lines a call
     args = ap.parse_args(argv)
     parts = [p.strip() for p in args.part.split(",") if p.strip()]
     repeat = 1 if args.quick else args.repeat
