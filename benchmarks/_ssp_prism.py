@@ -101,12 +101,12 @@ def _storm_child(conn, smodel, prop, method: str, sound: bool, repeat: int) -> N
     conn.close()
 
 
-def storm_race(smodel, prop, repeat: int, timeout: float, skip: set[str]) -> dict:
-    """Every method of :data:`STORM_RACE` not in ``skip``: ``{label: seconds | "> T s" | "skipped"}`` and the values
-    of the fastest (``"_J"``)."""
+def storm_race(smodel, prop, repeat: int, timeout: float, skip: set[str], methods=STORM_RACE) -> dict:
+    """Every method of ``methods`` (default :data:`STORM_RACE`) not in ``skip``: ``{label: seconds | "> T s" |
+    "skipped"}`` and the values of the fastest (``"_J"``)."""
     ctx = mp.get_context("fork")  # the child shares the built model
     out, best = {}, (math.inf, None)
-    for method, label, sound in STORM_RACE:
+    for method, label, sound in methods:
         if label in skip:
             out[label] = "skipped"
             continue
