@@ -17,6 +17,7 @@ import signal
 import sys
 
 from models.errors import StmplanError
+from models.interrupts import SIGTERM_INTERRUPT
 from planner.commands import COMMANDS, MODULES
 
 __all__ = ["main", "build_parser", "command_of", "SIGTERM_INTERRUPT"]
@@ -90,8 +91,6 @@ def main(argv: list[str] | None = None) -> int:
             signal.signal(sig, handler)
 
 
-#: The argument of the KeyboardInterrupt that SIGTERM raises (Ctrl-C's has none).
-SIGTERM_INTERRUPT = "SIGTERM"
 
 
 def _interrupt(signalled: list[int], signum, frame) -> None:

@@ -18,6 +18,7 @@ import numpy as np
 
 from models.errors import ExtractionFailed
 from models.extract.locks import HELD_LOCK_FDS
+from models.interrupts import deferred_signals
 from models.system import StepResult, System, identity_digest
 from models.vertices import interpolate
 
@@ -140,28 +141,6 @@ class InlineExecutor(Executor):
         except BaseException as exc:  # noqa: BLE001 - delivered through the future, as a pool would
             fut.set_exception(exc)
         return fut
-
-
-@contextlib.contextmanager
-def deferred_signals():
-    """Ctrl-C and SIGTERM noted, not acted on, during the block; acted on after it (in the main thread only).
-
-    For what a signal must not cut in half: a local Dask cluster's start or close (a half-started one made Dask's
-    exit hook fail with a traceback) and a pool's fork of its workers (an interrupt raised in ``os.fork``'s
-    after-fork hooks is ignored, and was lost). Elsewhere, e.g. in a worker thread, the block runs as it is.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    noted: list[int] = []
-    old = {sig: signal.signal(sig, lambda signum, frame: noted.append(signum)) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
-        if noted:
-            signal.raise_signal(noted[0])  # its own handler now: KeyboardInterrupt (the CLI's for SIGTERM)
 
 
 class WorkerPool(Executor):

@@ -80,6 +80,7 @@ from functools import lru_cache
 import numpy as np
 
 from models.errors import StmplanError
+from models.interrupts import interrupts_kept
 from models.jsonable import fields_json
 from models.scara.config import ScaraConfig, wall_rectangles
 from models.scara.kinematics import UnreachableError, inverse, mass_matrix, nominal_pose
@@ -634,7 +635,8 @@ def refine_path(waypoints_xy, *, config=None, alpha: float | None = None,
     bounds = _bounds(nlp, ws.q[0], config, alpha, options)
     t0 = time.perf_counter()
     try:
-        sol = nlp.solver(x0=x0, **bounds, p=wp[-1])
+        with interrupts_kept():  # CasADi turns a Ctrl-C / SIGTERM in IPOPT's callbacks into a failed solve
+            sol = nlp.solver(x0=x0, **bounds, p=wp[-1])
     except RuntimeError as exc:  # CasADi raises on evaluation errors (NaN) inside IPOPT
         return _failure("evaluation_error", f"IPOPT aborted: {exc}", wp, alpha, options, config,
                         solve_seconds=time.perf_counter() - t0, build_seconds=build_seconds)

@@ -12,6 +12,7 @@ import time
 
 import pytest
 
+from models import interrupts
 from models.io import load_model
 from models.transition import models_equal
 from tests.helpers import ROOT
@@ -154,3 +155,65 @@ def test_ctrl_c_that_a_library_turns_into_another_error_is_still_the_interruptio
     assert cli.main(["extract", "tests.helpers.toy_system:Walker", "-o", "x.npz"]) == 130
     assert capsys.readouterr().err == "stmplan: interrupted by Ctrl-C\n"
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handlers are given back
+
+
+def test_an_interrupt_a_library_swallows_is_raised_again_after_it(monkeypatch):
+    """A found fault: CasADi turned a SIGTERM inside IPOPT into a failed solve, and `stmplan reproduce` went on."""
+    def cli_handler(signum, frame):  # what the CLI installs: SIGTERM as a KeyboardInterrupt
+        raise KeyboardInterrupt(interrupts.SIGTERM_INTERRUPT)
+
+    previous = signal.signal(signal.SIGTERM, cli_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt) as caught:
+            with interrupts.interrupts_kept():
+                try:  # the library: its callback raised, it caught, it returned a status
+                    signal.raise_signal(signal.SIGTERM)
+                except KeyboardInterrupt:
+                    pass
+        assert caught.value.args == (interrupts.SIGTERM_INTERRUPT,)
+        assert signal.getsignal(signal.SIGTERM) is cli_handler  # the handler is put back
+        with interrupts.interrupts_kept():  # no signal: nothing raised
+            pass
+        with pytest.raises(RuntimeError):  # another error without a signal stays itself
+            with interrupts.interrupts_kept():
+                raise RuntimeError("solver failed")
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def test_a_sigterm_during_a_casadi_refinement_stops_it():
+    """The real solver: a SIGTERM raised from inside IPOPT's iterations ends refine() with KeyboardInterrupt."""
+    import casadi as ca
+
+    def cli_handler(signum, frame):
+        raise KeyboardInterrupt(interrupts.SIGTERM_INTERRUPT)
+
+    x = ca.MX.sym("x")
+    calls = []
+
+    class Term(ca.Callback):  # an objective whose third evaluation receives the signal
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.construct("term", {"enable_fd": True})
+
+        def eval(self, arg):
+            calls.append(1)
+            if len(calls) == 3:
+                signal.raise_signal(signal.SIGTERM)
+            return [(arg[0] - 1) ** 2]
+
+    f = Term()
+    solver = ca.nlpsol("s", "ipopt", {"x": x, "f": f(x)}, {"print_time": False, "ipopt.print_level": 0,
+                                                             "ipopt.hessian_approximation": "limited-memory"})
+    previous = signal.signal(signal.SIGTERM, cli_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt) as caught:
+            with interrupts.interrupts_kept():
+                try:
+                    solver(x0=5.0)
+                except RuntimeError:  # CasADi may also raise its own error for the aborted callback
+                    pass
+        assert caught.value.args == (interrupts.SIGTERM_INTERRUPT,)
+        assert len(calls) < 50  # the solve stopped early
+    finally:
+        signal.signal(signal.SIGTERM, previous)
