@@ -37,6 +37,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
 import operator
@@ -221,6 +222,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.quick:
         args.sizes, args.alphas = [1000, 10_000], args.alphas[:1]
+    if not args.no_mdpsolver and importlib.util.find_spec("mdpsolver") is None:
+        print("bench_discount: mdpsolver is not installed: pip install -e '.[bench]', or run with --no-mdpsolver",
+              file=sys.stderr)
+        return 2
     settings = {k: getattr(args, k) for k in ("sizes", "alphas", "actions", "successors", "repeats", "tol", "seed",
                                                "parallel_only", "no_mdpsolver", "quick")}
     settings["timing"] = (f"best of {args.repeats} wall-clock calls per side in one process; model construction "

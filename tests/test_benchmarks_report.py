@@ -178,8 +178,8 @@ def test_a_benchmark_writes_json_the_report_reads(tmp_path):
 
 
 def test_the_repository_passes_the_check():
-    """``report.py --check --allow-not-run`` on the repository itself (plain ``--check`` once every JSON is in)."""
-    r = _run(ROOT, "--check", "--allow-not-run")
+    """``report.py --check`` on the repository itself: every quoted number is in a committed JSON."""
+    r = _run(ROOT, "--check")
     assert r.returncode == 0, r.stderr
 
 
