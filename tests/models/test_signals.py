@@ -152,9 +152,10 @@ def test_ctrl_c_that_a_library_turns_into_another_error_is_still_the_interruptio
             raise ImportError('PyCapsule_Import could not import module "datetime"') from None
 
     monkeypatch.setattr(cli, "build_parser", importing)
+    before = signal.getsignal(signal.SIGINT)  # Python's default, or SIG_IGN when the suite runs in the background
     assert cli.main(["extract", "tests.helpers.toy_system:Walker", "-o", "x.npz"]) == 130
     assert capsys.readouterr().err == "stmplan: interrupted by Ctrl-C\n"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handlers are given back
+    assert signal.getsignal(signal.SIGINT) is before  # the handlers are given back
 
 
 def test_an_interrupt_a_library_swallows_is_raised_again_after_it(monkeypatch):
