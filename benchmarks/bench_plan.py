@@ -53,7 +53,7 @@ def bench_planner(repeat: int, cache: str | None, model_path: str | None = None,
     else:
         c = cached_model(samples=samples, seed=0, cache_dir=cache)
         model, path, hit = c.model, c.path, c.hit
-    out = {"model": str(path), "n_states": model.n_states, "n_actions": model.n_actions, "cache_hit": hit,
+    out = {"model": Path(path).name, "n_states": model.n_states, "n_actions": model.n_actions, "cache_hit": hit,
            "deterministic": model.is_deterministic, "solve_method": solve(model).method}
     out["solve_full_s"] = _median_time(lambda: solve(model), repeat)
     out["planner_full_s"] = _median_time(lambda: Planner(model), repeat)

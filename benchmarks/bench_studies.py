@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 from _results import Result, add_result_options  # (benchmarks/ is the script's folder)
 
@@ -104,7 +105,8 @@ def scara_n_part(r: Result, levels: tuple[int, ...], runs: int, seed: int, worke
                      for row in res.rows)
         r.target(f"9-D needs more than N times the 4-D episodes at every N ({k} reading; smallest median / N)",
                  margin, ">", 1.0, unit="x")
-    return {"rows": res.rows, "crossing": {k: res.crossing(k) for k in readings}, "seconds": res.seconds}
+    rows = [{**row, "cache": Path(row["cache"]).name} for row in res.rows]  # the file, not this machine's path
+    return {"rows": rows, "crossing": {k: res.crossing(k) for k in readings}, "seconds": res.seconds}
 
 
 def main(argv=None) -> int:
