@@ -39,6 +39,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _results import Result, add_result_options  # noqa: E402
+from _ssp_common import timed  # noqa: E402
 
 from models.drake.examples import (  # noqa: E402
     DoubleIntegrator,
@@ -61,16 +62,6 @@ ZOO = {"MountainCar-v0": [("DQN", -100.8, 120_000)],
 #: Gym's "solved" thresholds.
 GYM_SOLVED = {"MountainCar-v0": -110.0, "Acrobot-v1": -100.0}
 EVAL_SEED = 1000
-
-
-def _best(fn, repeat: int):
-    """``(result, best seconds)`` of ``repeat`` calls of ``fn``."""
-    best, out = math.inf, None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        best = min(best, time.perf_counter() - t)
-    return out, best
 
 
 def _errors(J: np.ndarray, q: np.ndarray, v: np.ndarray, r2: float) -> dict:
@@ -97,11 +88,11 @@ def double_integrator(result: Result, repeat: int, quick: bool, out: Path) -> No
     runs = [(nq, nv, 0.05) for nq, nv in grids] + [(grids[-1][0], grids[-1][1], 0.0025)]
     for nq, nv, r2 in runs:
         system = DoubleIntegrator(double_integrator_config(n_q=nq, n_v=nv, goal_radius_sq=r2))
-        (model, res, solve_s), total = _best(lambda s=system: _ours_di(s), repeat)
+        (model, res, solve_s), total = timed(lambda s=system: _ours_di(s), repeat)
         vals = model.grid.values_of(model.state_index)
         free = vals[:, 2] == 0
         ours = _errors(res.J[free], vals[free, 0], vals[free, 1], r2)
-        fvi, drake_s = _best(lambda s=system: fitted_value_iteration(s), repeat)
+        fvi, drake_s = timed(lambda s=system: fitted_value_iteration(s), repeat)
         qv = np.meshgrid(np.asarray(system.grid["q"].values), np.asarray(system.grid["v"].values), indexing="ij")
         drake = _errors(np.asarray(fvi.J).ravel(), qv[0].ravel(), qv[1].ravel(), r2)
         key = f"{nq}x{nv}" + ("" if r2 == 0.05 else " r=0.05")
@@ -171,8 +162,8 @@ def pendulum(result: Result, repeat: int, quick: bool, out: Path) -> None:
     n_theta, n_dot = (20, 21) if quick else (50, 51)
     system = Pendulum(pendulum_config(n_theta=n_theta, n_thetadot=n_dot))
     _ours_di(Pendulum(pendulum_config(n_theta=8, n_thetadot=9)))  # warm: the discounted kernels, the symbolic plant
-    (model, res, solve_s), total = _best(lambda: _ours_di(system), repeat)
-    fvi, drake_s = _best(lambda: fitted_value_iteration(system, convergence_tol=0.1), repeat)
+    (model, res, solve_s), total = timed(lambda: _ours_di(system), repeat)
+    fvi, drake_s = timed(lambda: fitted_value_iteration(system, convergence_tol=0.1), repeat)
     idx = model.grid.unravel(model.cells)
     J_drake = np.asarray(fvi.J)[idx[:, 0], idx[:, 1]]
     gap = res.J - J_drake
