@@ -7,6 +7,7 @@ Imported by ``bench_ssp.py`` and its family modules (``_ssp_prism.py``, ``_ssp_v
 from __future__ import annotations
 
 import math
+import multiprocessing as mp
 import os
 import time
 
@@ -106,3 +107,49 @@ def storm_solve(mdp, method: str | None, repeat: int = 1):
     prop = stormpy.parse_properties('Rmin=? [F "goal"]')[0]
     res, t = timed(lambda: stormpy.model_checking(mdp, prop, environment=env), repeat=repeat)
     return np.array(res.get_value_vector(), dtype=float), t
+
+
+def _storm_child(conn, smodel, prop, method: str | None, repeat: int) -> None:
+    """In a forked process sharing ``smodel``: the best of ``repeat`` calls of one Storm method (:func:`storm_env`)."""
+    import stormpy
+
+    env = storm_env(smodel, method)
+    best, res = math.inf, None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        res = stormpy.model_checking(smodel, prop, environment=env)
+        best = min(best, time.perf_counter() - t)
+    conn.send((best, np.array(res.get_value_vector(), dtype=float)))
+    conn.close()
+
+
+def storm_race(smodel, prop, repeat: int, timeout: float, skip: set[str], methods) -> dict:
+    """Every method of ``methods`` (``(MinMaxMethod name or None, label, sound)``, as :data:`STORM_METHODS`) not in
+    ``skip``, each in a forked process of its own that shares the built model and is stopped after ``timeout``
+    seconds (its label then joins ``skip``, so the larger instances do not run it again).
+
+    Returns ``{label: seconds | "> T s" | "skipped"}`` with ``"_J"`` the values of the fastest method and ``"_Js"``
+    every finished method's values.
+    """
+    ctx = mp.get_context("fork")  # the child shares the built model
+    out, every, best = {}, {}, (math.inf, None)
+    for method, label, _sound in methods:
+        if label in skip:
+            out[label] = "skipped"
+            continue
+        parent, child = ctx.Pipe(duplex=False)
+        p = ctx.Process(target=_storm_child, args=(child, smodel, prop, method, repeat), daemon=True)
+        p.start()
+        child.close()
+        if parent.poll(timeout):
+            t, J = parent.recv()
+            out[label], every[label] = t, J
+            if t < best[0]:
+                best = (t, J)
+        else:
+            out[label] = f"> {timeout:g} s"
+            skip.add(label)
+        p.kill()
+        p.join()
+    out["_J"], out["_Js"] = best[1], every
+    return out

@@ -19,15 +19,13 @@ sound mode (``environments.sound()``, 1e-6 relative): the largest relative diffe
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
 import os
 import re
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
-from _ssp_common import timed  # (benchmarks/ is the script's folder)
+from _ssp_common import storm_race, timed  # (benchmarks/ is the script's folder)
 
 from models.prism import build_storm_model, from_storm, rmin_formula
 from models.solvers import bellman_residual, solve
@@ -83,51 +81,6 @@ def with_open_constants(path: str, constants: str) -> str:
     return out
 
 
-def _storm_child(conn, smodel, prop, method: str, sound: bool, repeat: int) -> None:
-    """In a forked process sharing ``smodel``: the best of ``repeat`` calls of one Storm method."""
-    import stormpy
-    from stormpy import environments as senv
-
-    env = senv.Environment()
-    env.solver().min_max().method = getattr(senv.MinMaxMethod, method)
-    if sound:
-        env.solver().force_soundness = True
-    best, res = math.inf, None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        res = stormpy.model_checking(smodel, prop, environment=env)
-        best = min(best, time.perf_counter() - t)
-    conn.send((best, np.array(res.get_value_vector(), dtype=float)))
-    conn.close()
-
-
-def storm_race(smodel, prop, repeat: int, timeout: float, skip: set[str], methods=STORM_RACE) -> dict:
-    """Every method of ``methods`` (default :data:`STORM_RACE`) not in ``skip``: ``{label: seconds | "> T s" |
-    "skipped"}`` and the values of the fastest (``"_J"``)."""
-    ctx = mp.get_context("fork")  # the child shares the built model
-    out, best = {}, (math.inf, None)
-    for method, label, sound in methods:
-        if label in skip:
-            out[label] = "skipped"
-            continue
-        parent, child = ctx.Pipe(duplex=False)
-        p = ctx.Process(target=_storm_child, args=(child, smodel, prop, method, sound, repeat), daemon=True)
-        p.start()
-        child.close()
-        if parent.poll(timeout):
-            t, J = parent.recv()
-            out[label] = t
-            if t < best[0]:
-                best = (t, J)
-        else:
-            out[label] = f"> {timeout:g} s"
-            skip.add(label)
-        p.kill()
-        p.join()
-    out["_J"] = best[1]
-    return out
-
-
 def storm_reference(path: str, constants: str, prop_text: str, smodel, n: int, exact_max: int):
     """Storm's exact values (``n <= exact_max``: the model rebuilt with rationals) or its sound ones, and which."""
     import stormpy
@@ -171,7 +124,7 @@ def run_case(case, args, skips: dict) -> dict:
     res, ours = timed(lambda: solve(model), repeat=args.repeat)
     residual = bellman_residual(model, res.J)
     prop = stormpy.parse_properties(prop_text)[0]
-    storm = storm_race(smodel, prop, args.repeat, args.storm_timeout, skips.setdefault(name, set()))
+    storm = storm_race(smodel, prop, args.repeat, args.storm_timeout, skips.setdefault(name, set()), STORM_RACE)
     ref, ref_kind = storm_reference(path, constants, prop_text, smodel, n, args.exact_max)
     times = {k: v for k, v in storm.items() if not k.startswith("_")}
     numeric = {k: v for k, v in times.items() if isinstance(v, float)}

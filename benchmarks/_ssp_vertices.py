@@ -111,13 +111,14 @@ def storm_race(model, repeat: int, timeout: float) -> tuple[dict, np.ndarray, st
     default precision). Not its policy iteration: its iterative linear solves stop unconverged on these models
     (gmm++ warns) and leave J off by whole seconds on the double integrator."""
     import stormpy
-    from _ssp_prism import storm_race as forked_race
+    from _ssp_common import storm_race as forked_race
 
     ssp = model.as_ssp() if model.is_discounted else model
     mdp = to_stormpy(ssp)
     prop = stormpy.parse_properties('Rmin=? [F "goal"]')[0]
-    out = forked_race(mdp, prop, repeat, timeout, set(), methods=STORM_RACE)
+    out = forked_race(mdp, prop, repeat, timeout, set(), STORM_RACE)
     fastest = out.pop("_J")
+    out.pop("_Js")
     ref, kind = _reference(mdp, prop, timeout), "Storm optimistic value iteration, sound, precision 1e-9"
     if ref is None:
         done = {k: v for k, v in out.items() if isinstance(v, float)}

@@ -18,7 +18,9 @@ default 0.2). For each size and kind:
   the tests use as an oracle), and the sound ones - optimistic value iteration, interval iteration, sound
   value iteration - at Storm's default precision (1e-6 relative), plus Storm's default environment; linear
   programming only up to ``--storm-lp-max`` states (154 s at 1e4 states here); rational search is left out
-  (it refuses double precision). Model building (``SparseMatrixBuilder``, labels, rewards) shown apart;
+  (it refuses double precision). Model building (``SparseMatrixBuilder``, labels, rewards) shown apart.
+  Each method runs in a forked process of its own that shares the built model; one still running after
+  ``--storm-timeout`` seconds is stopped (its row reads ``> T s``) and not run on the larger mazes of that slip;
 * ``mdptoolbox``      -- ``hiive.mdptoolbox.mdp.ValueIteration`` (gamma = 1, reward = -cost, epsilon 1e-6,
   span stopping rule), only up to ``--mdptoolbox-max`` states.
 
@@ -72,7 +74,7 @@ from _ssp_common import (  # noqa: E402
     max_err,
     model_bytes,
     storm_env,
-    storm_solve,
+    storm_race,
     timed,
 )
 from scipy.sparse import csgraph  # noqa: E402
@@ -147,7 +149,9 @@ def mdptoolbox_vi(model, repeat: int):
 
 
 # ------------------------------------------------------------------- runs
-def rows_for(n_states: int, slip: float, args, seed: int = 0, walls: float = 0.3) -> list[dict]:
+def rows_for(n_states: int, slip: float, args, seed: int = 0, walls: float = 0.3,
+             skips: dict[str, set[str]] | None = None) -> list[dict]:
+    skips = {} if skips is None else skips  # Storm's methods stopped on a smaller maze, per slip
     side = round(math.sqrt(n_states))
     model, t_model = timed(lambda: grid_maze((side, side), wall_density=walls, slip=slip, seed=seed))
     n = model.n_states
@@ -156,7 +160,8 @@ def rows_for(n_states: int, slip: float, args, seed: int = 0, walls: float = 0.3
     out = []
 
     def add(tool, seconds, build, J, ref, note="", ours=None, mem=math.nan):
-        out.append(dict(kind=kind, n=n, tool=tool, seconds=seconds, build=build, err=max_err(J, ref),
+        out.append(dict(kind=kind, n=n, tool=tool, seconds=seconds, build=build,
+                        err=max_err(J, ref) if J is not None else math.nan,
                         residual=bellman_residual(model, J) if J is not None else math.nan, note=note,
                         ours=ours, mem=mem))
 
@@ -191,18 +196,23 @@ def rows_for(n_states: int, slip: float, args, seed: int = 0, walls: float = 0.3
         r, t = timed(lambda: solve(model, "value_iteration", options=opts), repeat=repeat)
         add("stmplan value_iteration (Jacobi, tol 1e-9)", t, math.nan, r.J, ref, f"{r.stats.iterations} sweeps")
     if not args.no_storm:
+        import stormpy
+
         mdp, tb = timed(lambda: to_stormpy(model))
-        for method, name, _sound in STORM_METHODS:
-            if method == "LINEAR_PROGRAMMING" and n > args.storm_lp_max:
-                continue
-            J, t = storm_solve(mdp, method, repeat)
-            add(name, t, tb, J, ref)
+        methods = [x for x in STORM_METHODS if not (x[0] == "LINEAR_PROGRAMMING" and n > args.storm_lp_max)]
+        prop = stormpy.parse_properties('Rmin=? [F "goal"]')[0]
+        race = storm_race(mdp, prop, repeat, args.storm_timeout, skips.setdefault(f"slip {slip:g}", set()), methods)
+        for _method, name, _sound in methods:
+            if name in race["_Js"]:
+                add(name, race[name], tb, race["_Js"][name], ref)
+            else:  # stopped after --storm-timeout, or stopped on a smaller maze of this slip
+                add(name, math.nan, tb, None, ref, note=race[name])
     if n <= args.mdptoolbox_max and have_mdptoolbox():
         J, t, tb, it = mdptoolbox_vi(model, repeat)
         add("mdptoolbox-hiive ValueIteration", t, tb, J, ref, f"{it} it")
     # Ratios on our rows.
     by_tool = {r["tool"]: r["seconds"] for r in out}
-    storm = {k: v for k, v in by_tool.items() if k.startswith("storm ")}
+    storm = {k: v for k, v in by_tool.items() if k.startswith("storm ") and not math.isnan(v)}
     best = min(storm, key=storm.get) if storm else None
     sound = {k: v for k, v in storm.items() if k in STORM_SOUND}
     best_sound = min(sound, key=sound.get) if sound else None
@@ -293,7 +303,9 @@ def table(rows: list[dict]) -> tuple[list[str], list[list[str]]]:
         b = "" if math.isnan(r["build"]) else f"{r['build']:.3f}"
         ratio = "" if math.isnan(r["ratio"]) else f"{r['ratio']:.2f}x ({r['versus']})"
         mem = "" if math.isnan(r["mem"]) else f"{r['mem']:.2f}"
-        out.append([r["kind"], f"{r['n']:,}", r["tool"], f"{r['seconds']:.3f}", b, f"{r['err']:.1e}",
+        secs = r["note"] if math.isnan(r["seconds"]) else f"{r['seconds']:.3f}"
+        err = "" if math.isnan(r["err"]) else f"{r['err']:.1e}"
+        out.append([r["kind"], f"{r['n']:,}", r["tool"], secs, b, err,
                     f"{r['residual']:.1e}", ratio, mem, r["note"]])
     return head, out
 
@@ -348,15 +360,15 @@ def _targets(r: Result, rows: list[dict]) -> None:
 
 def maze_result(args, argv, t_warm: float) -> Result:
     sizes = [1000, 10_000] if args.quick else args.sizes
-    rows = []
+    rows, skips = [], {}
     for n in sizes:
         if not args.no_deterministic:
-            rows += rows_for(n, 0.0, args)
+            rows += rows_for(n, 0.0, args, skips=skips)
         if n <= args.slip_max:
             for slip in (args.slips if n <= 100_000 else [p for p in args.slips if p in args.large_slips]):
                 for seed in args.seeds:
                     for walls in args.braids:
-                        rows += rows_for(n, slip, args, seed, walls)
+                        rows += rows_for(n, slip, args, seed, walls, skips)
     r = Result(args.result_name or "bench_ssp", "benchmarks/bench_ssp.py", argv,
                {"sizes": sizes, "slips": args.slips, "large_slips": args.large_slips, "slip_max": args.slip_max,
                 "repeat": args.repeat, "large_repeat": args.large_repeat, "storm": not args.no_storm,
@@ -406,8 +418,9 @@ def main(argv=None) -> int:
                          "models of continuous systems), startup (first calls, fresh processes, one-time compilation)")
     ap.add_argument("--random", action="store_true", help="the same as --family random")
     ap.add_argument("--storm-timeout", type=float, default=120.0,
-                    help="prism family: a Storm method still running after this many seconds on a model is stopped, "
-                         "and not run on the larger instances of the same file (default 120)")
+                    help="maze, prism and vertex families: a Storm method still running after this many seconds on a "
+                         "model is stopped, and not run on the larger instances of the same file or slip (default "
+                         "120)")
     ap.add_argument("--exact-max", type=int, default=1_000_000,
                     help="prism family: largest model checked against Storm's exact (rational) mode; larger ones "
                          "against its sound mode (default 1e6)")
