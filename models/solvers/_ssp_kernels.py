@@ -177,6 +177,38 @@ def prob1e(cptr, cidx, qstate, m, rptr, rrow, terminal, leave):
 
 
 @nb.njit(**_OPTS)
+def level_order(order, level, terminal):
+    """The non-terminal states of ``order`` (:func:`prob1e`'s live states) by hop distance ``level``, and within a
+    level by the model's numbering, last first: the sweep order of the work states.
+
+    A model explored forward from its initial state (every PRISM import, every breadth-first extraction)
+    numbers the states nearer its absorbing end later, so within a level the last-numbered states tend to
+    be the ones the others lead to (measured on firewire at delay 36: 6 backups per state instead of 22;
+    mazes unchanged). A counting sort: two passes over the states.
+    """
+    n = terminal.size
+    member = np.zeros(n, dtype=np.bool_)
+    top = 0
+    for i in order:
+        if not terminal[i]:
+            member[i] = True
+            top = max(top, level[i])
+    start = np.zeros(top + 2, dtype=np.int64)
+    for i in range(n):
+        if member[i]:
+            start[level[i] + 1] += 1
+    for v in range(top + 1):
+        start[v + 1] += start[v]
+    out = np.empty(start[top + 1], dtype=np.int64)
+    for i in range(n - 1, -1, -1):
+        if member[i]:
+            v = level[i]
+            out[start[v]] = i
+            start[v] += 1
+    return out
+
+
+@nb.njit(**_OPTS)
 def descending_policy(gptr, cptr, cidx, cdat, ccost, cact, allowed, live, terminal, level, disc):
     """Per live state the allowed action with the best ``cost / P(one hop closer)``: a proper policy.
 

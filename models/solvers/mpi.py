@@ -8,7 +8,9 @@ Steps (all on whole arrays, the loops in :mod:`models.solvers._ssp_kernels`):
 2. **Components**: the strongly connected components of the live non-terminal
    states over the allowed actions (Tarjan), in topological order, downstream
    first (``decompose=True``, the default). Within a component, the states run
-   in breadth-first order from the terminal set (hop distance).
+   by hop distance from the terminal set, and within a distance by the model's
+   numbering, last first (``level_order``: a model explored forward from its
+   initial state numbers the states nearer its absorbing end later).
 3. **Renumbering**: the allowed rows of the work states copied once into that
    order (only the enabled actions: a PRISM import's many disabled ones cost
    nothing), self loops solved for, so that every sweep reads memory
@@ -65,7 +67,7 @@ from models.solvers.result import SolveResult, SolveStats
 from models.transition import TransitionModel
 
 __all__ = ["ModifiedPolicyIterationOptions", "modified_policy_iteration", "LINEAR_SOLVES", "SMALL_COMPONENT",
-           "LU_SWEEPS", "ZERO_COST", "COMPONENT_MODES", "LU_MAX_STATES"]
+           "LU_SWEEPS", "ZERO_COST", "COMPONENT_MODES", "LU_MAX_STATES", "TARJAN_FIRST"]
 
 _EPS = np.finfo(float).eps
 #: Evaluation sweeps per pass over memory (measured at 1e6 states: 8-16 about 1.4x faster than plain sweeps).
@@ -87,6 +89,11 @@ LU_SWEEPS = 3000
 ZERO_COST = 1e-6
 #: When the strongly connected components are solved one by one (``ModifiedPolicyIterationOptions.components``).
 COMPONENT_MODES = ("auto", "always", "never")
+#: ``components="auto"`` on at most this many work states finds the components first (Tarjan, about one pass over
+#: the rows) and solves them one by one when the largest holds at most half of the states: a protocol model whose
+#: states are nearly all components of their own (csma2 at 3e4 states: 1.2e3 backups in all instead of 1.6e6). On
+#: larger models the one-block sweeps decide, as they measure a slowly mixing model.
+TARJAN_FIRST = 65_536
 #: Components up to this many states may be solved by SuperLU (its fill grows faster than the component).
 LU_MAX_STATES = 500_000
 #: How the policy's linear system of a large component is solved (``ModifiedPolicyIterationOptions.linear``).
@@ -128,9 +135,10 @@ class ModifiedPolicyIterationOptions:
         every state keeps the tighter of the two bounds.
     components : {"auto", "always", "never"}
         Solve the strongly connected components one at a time, downstream first:
-        ``"auto"`` (default) only once the sweeps over all live states in one block
-        measure a slowly mixing model (see ``linear``), where each component then gets
-        its own method; ``"always"`` from the start; ``"never"``: one block (the same ``J``
+        ``"auto"`` (default) when at most :data:`TARJAN_FIRST` work states lie mostly
+        outside their largest component, or once the sweeps over all live states in one
+        block measure a slowly mixing model (see ``linear``), where each component then
+        gets its own method; ``"always"`` from the start; ``"never"``: one block (the same ``J``
         to the tolerance either way).
     linear : {"auto", "sweeps", "lu"}
         How a large component's policy system is solved: Gauss-Seidel sweeps, switching
@@ -384,11 +392,17 @@ def _solve(K, work: _Work, J, mu, work_ids, opts):
     counts = _Counts()
     if k == 0:
         return work, J, mu, work_ids, counts
+    comp = None
     if opts.components == "never" or (opts.components == "auto" and k > SMALL_COMPONENT):
-        if _solve_component(work, 0, k, J, mu, opts, counts, stop_slow=opts.components == "auto"):
+        block = True
+        if opts.components == "auto" and k <= TARJAN_FIRST:  # the components are cheap to know here
+            comp, ncomp = K.work_components(work.sptr, work.wptr, work.widx)
+            block = 2 * int(np.max(np.bincount(comp))) > k  # else most states lie outside the largest component
+        if block and _solve_component(work, 0, k, J, mu, opts, counts, stop_slow=opts.components == "auto"):
             return work, J, mu, work_ids, counts
-    # "always", a small model, or sweeps measured too slow on the whole: component by component.
-    comp, ncomp = K.work_components(work.sptr, work.wptr, work.widx)
+    # "always", a small model, mostly small components, or sweeps measured too slow on the whole: one by one.
+    if comp is None:
+        comp, ncomp = K.work_components(work.sptr, work.wptr, work.widx)
     cstart = np.array([0, k], dtype=np.int64)
     if ncomp > 1:
         *rows, mu, perm, cstart, band = K.permute_work(work.sptr, work.wact, work.wptr, work.widx, work.wdat,
@@ -509,7 +523,7 @@ def _reverse(K, g: _Grouped, P, n: int):
 
 
 def _prepare(K, model: TransitionModel, P, T: np.ndarray):
-    """Steps 1-4 of the module docstring: the grouped rows, the live states, the work rows in breadth-first order
+    """Steps 1-4 of the module docstring: the grouped rows, the live states, the work rows in hop-distance order (``level_order``)
     with the proper start policy and the start ``J``; the reverse graph when the tie rule may need it again.
 
     Returns ``(grouped, live, work, mu, work_ids, J, reverse)``.
@@ -520,7 +534,7 @@ def _prepare(K, model: TransitionModel, P, T: np.ndarray):
     live, allowed, order, level = K.prob1e(g.cptr, P.indices, g.qstate, m, rptr, rrow, T, g.leave)
     reverse = (rptr, rrow) if np.any(g.cost[~T[g.state_of_rows(m)]] <= ZERO_COST) else None  # memory at 1e7
     del rptr, rrow
-    work_ids = order[~T[order]]
+    work_ids = K.level_order(order, level, T)  # by hop distance, the model's last-numbered first
     new_id = np.full(n, -1, dtype=np.int32)
     new_id[work_ids] = np.arange(work_ids.size, dtype=np.int32)
     sptr, ent0, width = K.work_counts(g.gptr, g.cptr, P.indices, P.data, allowed, work_ids, new_id, T, g.disc,

@@ -126,6 +126,55 @@ def test_components_are_solved_downstream_first():
     assert_same_answer(r, policy_iteration(model))
 
 
+def backward_chain(n: int = 2000) -> TransitionModel:
+    """State ``i > 0`` moves to ``i - 1`` or into the goal (state 0) with probability 1/2 each at cost 1, or into the
+    goal at cost 3: acyclic, every state one hop from the goal, numbered against the flow (the sweep order's
+    tie-break, last-numbered first, is then the worst one)."""
+    rows, cols, vals = [0, 1], [0, 0], [1.0, 1.0]
+    for i in range(1, n):
+        rows += [2 * i, 2 * i, 2 * i + 1]
+        cols += [i - 1, 0, 0]
+        vals += [0.5, 0.5, 1.0]
+    P = sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, n))
+    cost = np.column_stack([np.ones(n), np.full(n, 3.0)])
+    cost[0] = 0.0
+    return TransitionModel.from_arrays(P, cost, np.arange(n) == 0)
+
+
+def test_auto_finds_the_components_first_when_most_states_are_components_of_their_own():
+    # Above the one-call size and below TARJAN_FIRST: the components are found first, and as every state is one,
+    # each takes one exact backup; one block of sweeps would need dozens of sweeps of every state here.
+    from models.solvers.mpi import SMALL_COMPONENT, TARJAN_FIRST
+
+    model = backward_chain()
+    assert SMALL_COMPONENT < model.n_states - 1 <= TARJAN_FIRST
+    auto = modified_policy_iteration(model)
+    block = modified_policy_iteration(model, ModifiedPolicyIterationOptions(components="never"))
+    assert auto.stats.backups == model.n_states - 1 and block.stats.backups > 10 * model.n_states
+    exact = policy_iteration(model)
+    assert_same_answer(auto, exact)
+    assert_same_answer(block, exact)
+    # A maze is one component: the block solve, as before.
+    maze = grid_maze((40, 40), slip=0.2, seed=3)
+    assert modified_policy_iteration(maze).stats.backups == modified_policy_iteration(
+        maze, ModifiedPolicyIterationOptions(components="never")).stats.backups
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 300))
+def test_the_sweep_order_is_by_hop_distance_then_the_last_numbered_first(seed, n):
+    from models.solvers import _ssp_kernels as K
+
+    rng = np.random.default_rng(seed)
+    terminal = rng.random(n) < 0.2
+    level = rng.integers(0, 6, n).astype(np.int32)
+    level[terminal] = 0
+    order = rng.permutation(n)[: rng.integers(0, n + 1)].astype(np.int64)  # the live states, any order
+    keep = order[~terminal[order]]
+    expected = keep[np.lexsort((-keep, level[keep]))]
+    np.testing.assert_array_equal(K.level_order(order, level, terminal), expected)
+
+
 def test_slowly_mixing_components_switch_to_exact_evaluations():
     # A long cycle left with probability 1e-4 per step: Gauss-Seidel sweeps contract by about that much per sweep.
     # The measured contraction sends the component to SuperLU evaluations, which end in a few steps.
