@@ -400,6 +400,29 @@ def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, termi
 
 
 @nb.njit(**_OPTS)
+def forward_share(sptr, wptr, widx, wdat):
+    """The share of work states all of whose rows lead only to earlier sweep positions (entries of positive
+    weight): about 1 on a protocol model explored forward (firewire, csma2), near 0 on a maze, where every
+    state's neighbours lie on both sides. One sequential pass over the work rows."""
+    k = sptr.size - 1
+    if k == 0:
+        return 1.0
+    c = 0
+    for s in range(k):
+        ok = True
+        for q in range(sptr[s], sptr[s + 1]):
+            for e in range(wptr[q], wptr[q + 1]):
+                if widx[e] >= s and wdat[e] > 0.0:
+                    ok = False
+                    break
+            if not ok:
+                break
+        if ok:
+            c += 1
+    return c / k
+
+
+@nb.njit(**_OPTS)
 def work_components(sptr, wptr, widx):
     """Strongly connected components of the work states over their work rows (Tarjan, without recursion).
 

@@ -126,38 +126,54 @@ def test_components_are_solved_downstream_first():
     assert_same_answer(r, policy_iteration(model))
 
 
-def backward_chain(n: int = 2000) -> TransitionModel:
-    """State ``i > 0`` moves to ``i - 1`` or into the goal (state 0) with probability 1/2 each at cost 1, or into the
-    goal at cost 3: acyclic, every state one hop from the goal, numbered against the flow (the sweep order's
-    tie-break, last-numbered first, is then the worst one)."""
-    rows, cols, vals = [0, 1], [0, 0], [1.0, 1.0]
-    for i in range(1, n):
-        rows += [2 * i, 2 * i, 2 * i + 1]
-        cols += [i - 1, 0, 0]
-        vals += [0.5, 0.5, 1.0]
-    P = sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, n))
-    cost = np.column_stack([np.ones(n), np.full(n, 3.0)])
-    cost[0] = 0.0
-    return TransitionModel.from_arrays(P, cost, np.arange(n) == 0)
+def chain_into_cycle(n: int = 2000, exit_p: float = 0.05) -> TransitionModel:
+    """A forward chain ``0 -> 1 -> ... -> n - 1`` at cost 1 (or straight into the cycle at cost 3n), then a two-state
+    cycle left into the goal with probability ``exit_p`` per step: nearly every state a component of its own, as
+    in a protocol model explored forward from its initial state (csma2)."""
+    a, b, goal = n, n + 1, n + 2
+    rows, cols, vals = [], [], []
+    for i in range(n):
+        rows += [2 * i, 2 * i + 1]
+        cols += [i + 1 if i + 1 < n else a, a]
+        vals += [1.0, 1.0]
+    for s, t in ((a, b), (b, a)):
+        rows += [2 * s, 2 * s, 2 * s + 1]
+        cols += [t, goal, goal]
+        vals += [1.0 - exit_p, exit_p, 1.0]
+    rows += [2 * goal, 2 * goal + 1]
+    cols += [goal, goal]
+    vals += [1.0, 1.0]
+    P = sp.csr_matrix((vals, (rows, cols)), shape=(2 * (n + 3), n + 3))
+    cost = np.column_stack([np.ones(n + 3), np.full(n + 3, 3.0 * n)])
+    cost[[a, b], 1] = 30.0  # leaving the cycle at once costs more than waiting in it
+    cost[goal] = 0.0
+    return TransitionModel.from_arrays(P, cost, np.arange(n + 3) == goal)
 
 
 def test_auto_finds_the_components_first_when_most_states_are_components_of_their_own():
-    # Above the one-call size and below TARJAN_FIRST: the components are found first, and as every state is one,
-    # each takes one exact backup; one block of sweeps would need dozens of sweeps of every state here.
-    from models.solvers.mpi import SMALL_COMPONENT, TARJAN_FIRST
+    # Above the one-call size and below TARJAN_FIRST, states that lead forward: the components are found first and,
+    # as nearly every state is one, each chain state takes one exact backup; one block of sweeps sweeps the whole
+    # chain until the cycle has converged.
+    from models.solvers import _ssp_kernels as K
+    from models.solvers._core import positive_P
+    from models.solvers.mpi import SMALL_COMPONENT, TARJAN_FIRST, _prepare
 
-    model = backward_chain()
+    model = chain_into_cycle()
     assert SMALL_COMPONENT < model.n_states - 1 <= TARJAN_FIRST
     auto = modified_policy_iteration(model)
     block = modified_policy_iteration(model, ModifiedPolicyIterationOptions(components="never"))
-    assert auto.stats.backups == model.n_states - 1 and block.stats.backups > 10 * model.n_states
+    assert auto.stats.backups < 2 * model.n_states < model.n_states * 10 < block.stats.backups
     exact = policy_iteration(model)
-    assert_same_answer(auto, exact)
-    assert_same_answer(block, exact)
-    # A maze is one component: the block solve, as before.
+    assert auto.stats.residual <= 1e-9 and block.stats.residual <= 1e-9
+    for r in (auto, block):  # both to the engine's tolerance (a slowly left cycle ends near tol, not at ulps)
+        assert_same_answer(r, exact, rtol=1e-10)
+    # A maze is one component and leads both ways: no search for components, the block solve as before.
     maze = grid_maze((40, 40), slip=0.2, seed=3)
     assert modified_policy_iteration(maze).stats.backups == modified_policy_iteration(
         maze, ModifiedPolicyIterationOptions(components="never")).stats.backups
+    for m, forward in ((model, True), (maze, False)):
+        work = _prepare(K, m, positive_P(m), np.asarray(m.terminal))[2]
+        assert (K.forward_share(work.sptr, work.wptr, work.widx, work.wdat) >= 0.5) == forward
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
