@@ -400,26 +400,28 @@ def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, termi
 
 
 @nb.njit(**_OPTS)
-def forward_share(sptr, wptr, widx, wdat):
-    """The share of work states all of whose rows lead only to earlier sweep positions (entries of positive
-    weight): about 1 on a protocol model explored forward (firewire, csma2), near 0 on a maze, where every
-    state's neighbours lie on both sides. One sequential pass over the work rows."""
+def cycle_cover(sptr, wptr, widx, wdat):
+    """How many work states can lie on a cycle at most: those inside some interval ``[s, t]`` of an entry of
+    positive weight from position ``s`` up to a later position ``t > s``.
+
+    A cycle must climb from its lowest sweep position to its highest, and every position in between is
+    crossed upwards by one of its entries, so each state of a cycle (of a strongly connected component of
+    more than one state) lies in such an interval; a state outside every interval is a component of its
+    own. One sequential pass over the work rows: on a protocol model explored forward (csma2) the bound
+    is a small share of the states, on a maze it is all of them.
+    """
     k = sptr.size - 1
-    if k == 0:
-        return 1.0
     c = 0
+    reach = -1  # the highest position an upward entry from an earlier (or this) position reaches
     for s in range(k):
-        ok = True
         for q in range(sptr[s], sptr[s + 1]):
             for e in range(wptr[q], wptr[q + 1]):
-                if widx[e] >= s and wdat[e] > 0.0:
-                    ok = False
-                    break
-            if not ok:
-                break
-        if ok:
+                t = widx[e]
+                if t > reach and t > s and wdat[e] > 0.0:
+                    reach = t
+        if reach >= s:
             c += 1
-    return c / k
+    return c
 
 
 @nb.njit(**_OPTS)

@@ -89,11 +89,12 @@ LU_SWEEPS = 3000
 ZERO_COST = 1e-6
 #: When the strongly connected components are solved one by one (``ModifiedPolicyIterationOptions.components``).
 COMPONENT_MODES = ("auto", "always", "never")
-#: ``components="auto"`` on at most this many work states, most of which lead only to earlier sweep positions
-#: (``forward_share`` >= 1/2: a protocol model explored forward, not a maze), finds the components first (Tarjan,
-#: about one pass over the rows) and solves them one by one when the largest holds at most half of the states:
-#: csma2 at 3e4 states, nearly all components of their own, takes 3e4 backups in all instead of 1.6e6. On larger
-#: models the one-block sweeps decide, as they measure a slowly mixing model.
+#: ``components="auto"`` on at most this many work states solves the strongly connected components one by one
+#: from the start when at most half of the states can lie on a cycle (``cycle_cover``, one sequential pass: an
+#: upper bound on the states of components of more than one state): csma2 at 3e4 states, nearly all components
+#: of their own, then takes 3e4 backups in all instead of 1.6e6. Larger models, and models most of whose states
+#: may lie on cycles (mazes, vertex models, firewire's long retry loop), start as one block of sweeps, which
+#: decomposes when it measures slow mixing.
 TARJAN_FIRST = 65_536
 #: Components up to this many states may be solved by SuperLU (its fill grows faster than the component).
 LU_MAX_STATES = 500_000
@@ -136,8 +137,8 @@ class ModifiedPolicyIterationOptions:
         every state keeps the tighter of the two bounds.
     components : {"auto", "always", "never"}
         Solve the strongly connected components one at a time, downstream first:
-        ``"auto"`` (default) when at most :data:`TARJAN_FIRST` work states that mostly
-        lead forward lie mostly outside their largest component, or once the sweeps over all live states in one
+        ``"auto"`` (default) when at most half of at most :data:`TARJAN_FIRST` work states
+        can lie on a cycle, or once the sweeps over all live states in one
         block measure a slowly mixing model (see ``linear``), where each component then
         gets its own method; ``"always"`` from the start; ``"never"``: one block (the same ``J``
         to the tolerance either way).
@@ -396,10 +397,11 @@ def _solve(K, work: _Work, J, mu, work_ids, opts):
     comp = None
     if opts.components == "never" or (opts.components == "auto" and k > SMALL_COMPONENT):
         block = True
-        if opts.components == "auto" and k <= TARJAN_FIRST and K.forward_share(
-                work.sptr, work.wptr, work.widx, work.wdat) >= 0.5:  # cheap to know here, and likely many
-            comp, ncomp = K.work_components(work.sptr, work.wptr, work.widx)
-            block = 2 * int(np.max(np.bincount(comp))) > k  # else most states lie outside the largest component
+        if opts.components == "auto" and k <= TARJAN_FIRST:
+            # At most this many states lie on cycles: are most states components of their own?
+            block = 2 * int(K.cycle_cover(work.sptr, work.wptr, work.widx, work.wdat)) > k
+            if not block:
+                comp, ncomp = K.work_components(work.sptr, work.wptr, work.widx)
         if block and _solve_component(work, 0, k, J, mu, opts, counts, stop_slow=opts.components == "auto"):
             return work, J, mu, work_ids, counts
     # "always", a small model, mostly small components, or sweeps measured too slow on the whole: one by one.

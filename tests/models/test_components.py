@@ -151,9 +151,9 @@ def chain_into_cycle(n: int = 2000, exit_p: float = 0.05) -> TransitionModel:
 
 
 def test_auto_finds_the_components_first_when_most_states_are_components_of_their_own():
-    # Above the one-call size and below TARJAN_FIRST, states that lead forward: the components are found first and,
-    # as nearly every state is one, each chain state takes one exact backup; one block of sweeps sweeps the whole
-    # chain until the cycle has converged.
+    # Above the one-call size and below TARJAN_FIRST, at most two states on a cycle: the components are solved one
+    # by one, and each chain state takes one exact backup; one block of sweeps sweeps the whole chain until the
+    # cycle has converged.
     from models.solvers import _ssp_kernels as K
     from models.solvers._core import positive_P
     from models.solvers.mpi import SMALL_COMPONENT, TARJAN_FIRST, _prepare
@@ -167,13 +167,46 @@ def test_auto_finds_the_components_first_when_most_states_are_components_of_thei
     assert auto.stats.residual <= 1e-9 and block.stats.residual <= 1e-9
     for r in (auto, block):  # both to the engine's tolerance (a slowly left cycle ends near tol, not at ulps)
         assert_same_answer(r, exact, rtol=1e-10)
-    # A maze is one component and leads both ways: no search for components, the block solve as before.
+    # Every state of a maze may lie on a cycle: the block solve, as before.
     maze = grid_maze((40, 40), slip=0.2, seed=3)
     assert modified_policy_iteration(maze).stats.backups == modified_policy_iteration(
         maze, ModifiedPolicyIterationOptions(components="never")).stats.backups
-    for m, forward in ((model, True), (maze, False)):
+    for m, few in ((model, True), (maze, False)):
         work = _prepare(K, m, positive_P(m), np.asarray(m.terminal))[2]
-        assert (K.forward_share(work.sptr, work.wptr, work.widx, work.wdat) >= 0.5) == forward
+        assert (2 * K.cycle_cover(work.sptr, work.wptr, work.widx, work.wdat) <= work.sptr.size - 1) == few
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(2, 60), m=st.integers(1, 3), zero=st.sampled_from([0.0, 0.3]))
+def test_every_state_of_a_cycle_lies_in_the_cycle_cover(seed, n, m, zero):
+    # The bound counts the states inside an upward entry's interval; every state of a component of more than one
+    # state (Tarjan's, and scipy's as a second oracle) must lie in one, and the count must bound their number.
+    from scipy.sparse.csgraph import connected_components
+
+    from models.solvers import _ssp_kernels as K
+    from models.solvers._core import positive_P
+    from models.solvers.mpi import _prepare
+
+    model = random_ssp(seed=seed, n_states=n, n_actions=m, n_terminal=1, zero_cost_rate=zero, stochastic=True)
+    work = _prepare(K, model, positive_P(model), np.asarray(model.terminal))[2]
+    k = work.sptr.size - 1
+    if k == 0:
+        return
+    comp, _ = K.work_components(work.sptr, work.wptr, work.widx)
+    rows = np.repeat(np.arange(k), np.diff(work.sptr))
+    ents = np.repeat(np.arange(work.wptr.size - 1), np.diff(work.wptr))
+    src, dst, w = rows[ents], work.widx, work.wdat
+    keep = (w > 0) & (src != dst)
+    G = sp.csr_matrix((np.ones(int(keep.sum())), (src[keep], dst[keep])), shape=(k, k))
+    _, lab = connected_components(G, directed=True, connection="strong")
+    on_cycle = np.bincount(lab)[lab] > 1
+    assert np.array_equal(on_cycle, np.bincount(comp)[comp] > 1)
+    up = keep & (dst > src)
+    covered = np.zeros(k, dtype=bool)
+    for s_, t_ in zip(src[up], dst[up]):
+        covered[s_:t_ + 1] = True
+    assert not np.any(on_cycle & ~covered)
+    assert K.cycle_cover(work.sptr, work.wptr, work.widx, work.wdat) == int(covered.sum())
 
 
 @settings(max_examples=40, deadline=None, derandomize=True)
