@@ -99,26 +99,12 @@ def storm_env(mdp, method: str | None, max_iterations: int | None = None):
     return env
 
 
-def storm_solve(mdp, method: str | None, repeat: int = 1):
-    """Storm's ``Rmin`` values and its best solve time over ``repeat`` calls."""
-    import stormpy
-
-    env = storm_env(mdp, method)
-    prop = stormpy.parse_properties('Rmin=? [F "goal"]')[0]
-    res, t = timed(lambda: stormpy.model_checking(mdp, prop, environment=env), repeat=repeat)
-    return np.array(res.get_value_vector(), dtype=float), t
-
-
 def _storm_child(conn, smodel, prop, method: str | None, repeat: int) -> None:
     """In a forked process sharing ``smodel``: the best of ``repeat`` calls of one Storm method (:func:`storm_env`)."""
     import stormpy
 
     env = storm_env(smodel, method)
-    best, res = math.inf, None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        res = stormpy.model_checking(smodel, prop, environment=env)
-        best = min(best, time.perf_counter() - t)
+    res, best = timed(lambda: stormpy.model_checking(smodel, prop, environment=env), repeat=repeat)
     conn.send((best, np.array(res.get_value_vector(), dtype=float)))
     conn.close()
 

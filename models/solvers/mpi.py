@@ -527,8 +527,9 @@ def _reverse(K, g: _Grouped, P, n: int):
 
 
 def _prepare(K, model: TransitionModel, P, T: np.ndarray):
-    """Steps 1-4 of the module docstring: the grouped rows, the live states, the work rows in hop-distance order (``level_order``)
-    with the proper start policy and the start ``J``; the reverse graph when the tie rule may need it again.
+    """Steps 1-4 of the module docstring: the grouped rows, the live states, the work rows in hop-distance order
+    (``level_order``) with the proper start policy and the start ``J``; the reverse graph when the tie rule may
+    need it again.
 
     Returns ``(grouped, live, work, mu, work_ids, J, reverse)``.
     """
