@@ -441,6 +441,8 @@ def main(argv=None) -> int:
         ap.error(f"--slips must lie in (0, 1], got {args.slips}")
     if min(args.repeat, args.large_repeat, args.random_repeat) < 1:
         ap.error("--repeat, --large-repeat and --random-repeat must be >= 1")
+    if not args.storm_timeout > 0:
+        ap.error(f"--storm-timeout must be > 0 seconds, got {args.storm_timeout:g}")
     family = "random" if args.random else args.family
     if family == "startup":  # fresh processes: no warm-up here
         from _ssp_startup import startup_result
