@@ -297,7 +297,8 @@ def work_counts(gptr, cptr, cidx, cdat, allowed, work, new_id, terminal, disc, e
 
 
 @nb.njit(**_OPTS)
-def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, terminal, disc, sptr, ent0, width):
+def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, terminal, disc, sptr, ent0, width,
+              max_scale):
     """The work states' allowed rows in sweep order, columns renumbered, self loops solved for, terminal columns
     dropped; and a proper start policy.
 
@@ -318,8 +319,12 @@ def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, termi
     order (sequential memory), each state's rows written at its sweep position (measured faster than
     reading in sweep order, on PRISM imports and mazes alike); ``width > 0``: ELL rows, padded with
     probability 0 on the row's own state (``wptr[q] = q * width``). Returns ``sptr, wact, wptr, widx,
-    wdat, wcost, wexit, mu`` (``wexit[q]``: the row enters the terminal set or the stop state) and the
-    band (the largest ``|j - s|`` over the entries).
+    wdat, wcost, wexit, mu`` (``wexit[q]``: the row enters the terminal set or the stop state), the
+    band (the largest ``|j - s|`` over the entries) and the mean positive ``wcost`` of the rows whose
+    self loop scales their cost by at most ``max_scale`` (0 if none): the start's cost per step, which a
+    nearly pure self loop's ``c / (1 - d)`` would not tell (measured on an Acrobot vertex model:
+    rows of cost 6e15 among rows of cost 1 and 2 made the start 1e10 times too high, and the solve
+    took twice the sweeps).
     """
 
     n = new_id.size
@@ -336,6 +341,8 @@ def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, termi
     wexit = np.zeros(nq, dtype=np.bool_)
     mu = np.full(k, -1, dtype=np.int64)
     band = 0
+    c_sum = 0.0
+    c_count = 0
     for i in range(n):  # pass 2: fill
         s = new_id[i]
         if s < 0:
@@ -393,10 +400,14 @@ def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, termi
                     best = w
                     mu[s] = q
             wact[q] = r - gptr[i] if ident else cact[r]
-            wcost[q] = ccost[r] * sc
+            c = ccost[r] * sc
+            wcost[q] = c
             wexit[q] = exits
+            if c > 0.0 and sc <= max_scale:
+                c_sum += c
+                c_count += 1
             q += 1
-    return sptr, wact, wptr, widx, wdat, wcost, wexit, mu, band
+    return sptr, wact, wptr, widx, wdat, wcost, wexit, mu, band, c_sum / c_count if c_count else 0.0
 
 
 @nb.njit(**_OPTS)
@@ -1178,7 +1189,8 @@ def q_and_residual(gptr, cptr, cidx, cdat, ccost, cact, terminal, m, J, Q, qmin,
     """``Q`` as ``q_from_J`` computes it (``inf`` at disabled actions), ``qmin = min_u Q``, the Bellman residual
     over the finite non-terminal states, and ``policy`` = the lowest-index action of each such state within
     ``tie_rtol * (1 + min Q)`` of the minimum (-1 elsewhere; see :func:`progress_policy` for the zero-cost
-    rule); ``tied[q]`` says whether row ``q`` is within that band at such a state.
+    rule); ``tied[q]`` says whether row ``q`` is within that band at such a state. A ``Q`` of no rows is
+    not written (the caller computes it later, if asked, with ``q_from_J``: the same floats).
 
     Rows of the grouped matrix (:func:`compact_rows`). The same float operations as
     :func:`~models.solvers._core.q_from_J` on :func:`~models.solvers._core.masked_cost`: a
@@ -1191,6 +1203,7 @@ def q_and_residual(gptr, cptr, cidx, cdat, ccost, cact, terminal, m, J, Q, qmin,
     nq = cptr.size - 1
     discounted = disc.size > 0
     ident = cact.size == 0
+    store = Q.shape[0] > 0
     det = nq == n * m and cptr[nq] == nq  # every action enabled, one successor each: q_from_J's gather
     if det:
         for q in range(nq):
@@ -1201,17 +1214,19 @@ def q_and_residual(gptr, cptr, cidx, cdat, ccost, cact, terminal, m, J, Q, qmin,
     top = 0.0
     n_term = 0
     onep = 1.0 + tie_rtol
+    vals = np.empty(max(m, 1))
     for i in range(n):
         policy[i] = -1
         for q in range(gptr[i], gptr[i + 1]):
             tied[q] = False
         if terminal[i]:
-            for u in range(m):
-                Q[i, u] = 0.0
+            if store:
+                for u in range(m):
+                    Q[i, u] = 0.0
             qmin[i] = 0.0
             n_term += 1
             continue
-        if not ident:
+        if store and not ident:
             for u in range(m):
                 Q[i, u] = np.inf
         q_i = np.inf
@@ -1225,7 +1240,9 @@ def q_and_residual(gptr, cptr, cidx, cdat, ccost, cact, terminal, m, J, Q, qmin,
             if discounted:
                 v *= disc[q]
             v += ccost[q]
-            Q[i, q - gptr[i] if ident else cact[q]] = v
+            vals[q - gptr[i]] = v
+            if store:
+                Q[i, q - gptr[i] if ident else cact[q]] = v
             if v < q_i:
                 q_i = v
         qmin[i] = q_i
@@ -1238,11 +1255,10 @@ def q_and_residual(gptr, cptr, cidx, cdat, ccost, cact, terminal, m, J, Q, qmin,
             thr = q_i * onep
             thr += tie_rtol
             for q in range(gptr[i], gptr[i + 1]):
-                u = q - gptr[i] if ident else cact[q]
-                if Q[i, u] <= thr:
+                if vals[q - gptr[i]] <= thr:
                     tied[q] = True
                     if policy[i] < 0:
-                        policy[i] = u
+                        policy[i] = q - gptr[i] if ident else cact[q]
         elif np.isfinite(J[i]):
             res = np.inf
     return res, top, n_term

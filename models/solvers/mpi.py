@@ -16,8 +16,10 @@ Steps (all on whole arrays, the loops in :mod:`models.solvers._ssp_kernels`):
    nothing), self loops solved for, so that every sweep reads memory
    sequentially and mostly reads values already updated in the same sweep.
 4. **Start**: ``J = 1.5 * mean cost * hops`` (meant to lie above ``J*``: greedy
-   policies of an underestimate walk into what they underestimate) and a proper
-   policy (per state the action most likely to move one hop closer, per unit cost).
+   policies of an underestimate walk into what they underestimate; the mean over the
+   work rows, self loops solved for, but not over nearly pure self loops, whose
+   scaled cost ``c / (1 - d)`` can be 1e15) and a proper policy (per state the
+   action most likely to move one hop closer, per unit cost).
    A discounted model counts the hops discounted, ``(1 - b^hops) / (1 - b)`` with
    ``b`` its largest factor below 1.
 5. **One component at a time**, downstream first, so that every value a
@@ -34,8 +36,9 @@ Steps (all on whole arrays, the loops in :mod:`models.solvers._ssp_kernels`):
    system, ``linear="auto"``).
 6. **Exact end** per component: when a Bellman sweep switches no action and
    changes ``J`` by at most ``1e3 * tol``, the policy's system is swept
-   (over-relaxed) to machine precision -- the change of a sweep within a few ulps
-   of ``max J`` -- and the component's Bellman residual must be below ``tol``,
+   (over-relaxed) until the distance left, from the measured rate of the sweeps, is
+   within ``1e-13 * max J`` (or the change of a sweep within a few ulps, if doubles
+   get no closer) -- and the component's Bellman residual must be below ``tol``,
    else its rounds go on. Then ``Q`` computed on the model itself gives the
    residual that is reported; the final policy is proper when its own residual is
    below its smallest cost (see ``_proper_by_residual``), else graph search decides.
@@ -61,7 +64,7 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
 from models.errors import ModelError
-from models.solvers._core import TIE_RTOL, discount_rows, positive_P
+from models.solvers._core import TIE_RTOL, discount_rows, masked_cost, positive_P, q_from_J
 from models.solvers.pi import policy_iteration
 from models.solvers.result import SolveResult, SolveStats
 from models.transition import TransitionModel
@@ -76,6 +79,16 @@ _PIPELINE_DEPTH = 8
 _ELL_SLACK = 1.5
 #: Start ``J = _START_FACTOR * mean positive cost * hops to the terminal set``.
 _START_FACTOR = 1.5
+#: The start's mean cost per step leaves out rows whose self loop ``d`` scales their cost by more than this
+#: (``1 / (1 - d)``): a nearly pure self loop says nothing about the cost of a step.
+_START_MAX_SCALE = 1e3
+#: The end sweeps the final policy's system until the distance left to its solution, estimated from the
+#: measured rate ``rho`` of the last sweeps as ``change * rho / (1 - rho)``, is at most this times ``max J``
+#: (and :data:`_END_TOL_SHARE` times ``tol``), or as far as doubles get: far inside the tie rule's 1e-9.
+#: Going on to the last ulps took 38% more sweeps on an open 1e5-state grid, whose exactly tied actions
+#: keep the last bits moving, and 12% on Acrobot's vertex model.
+_END_RTOL = 1e-13
+_END_TOL_SHARE = 0.05
 #: The exact end starts after a Bellman sweep without switches that changed ``J`` by at most this times ``tol``.
 _FINAL_CHANGE = 1e3
 #: Components of at most this many states are solved inside one compiled call (no Python per component).
@@ -123,7 +136,9 @@ class ModifiedPolicyIterationOptions:
         Cap on the Bellman sweeps of one component (default 100000); hitting it gives ``converged=False``.
     improve_rtol : float
         A state switches action only if its best ``Q`` beats the current one by
-        more than ``improve_rtol * (1 + |Q|)`` (default 1e-11).
+        more than ``improve_rtol * (1 + |Q|)`` (default 1e-11), and by no more than
+        ``tol / 2`` of ``1 + max J`` (the start's) relative, so that the improvements
+        that ``tol`` needs are taken in the first rounds.
     tie_rtol : float
         Tie rule of the returned policy (see :func:`models.solvers.greedy_policy`).
     sound : bool
@@ -260,10 +275,12 @@ class _Counts:
 
 
 def _tol_rtol(opts, J: np.ndarray) -> float:
-    """The switching threshold once a machine-precision end left a residual above ``tol``: improvements below
-    ``improve_rtol * (1 + J)`` but above ``tol / 2`` must be taken, those of rounding noise must not (at 0, exactly
-    tied actions of a symmetric model switch back and forth on the last bits for dozens of rounds: measured 39
-    rounds instead of 8 on an open 1e5-state grid)."""
+    """The switching threshold: improvements below ``improve_rtol * (1 + J)`` but above ``tol / 2`` must be taken,
+    those of rounding noise must not (at 0, exactly tied actions of a symmetric model switch back and forth on the
+    last bits for dozens of rounds: measured 39 rounds instead of 8 on an open 1e5-state grid). Used from the
+    first round, and again on a machine-precision end that left a residual above ``tol``: on that grid
+    (``J`` up to 600) ``improve_rtol`` alone left improvements of 3e-9 untaken until the end's check, and
+    the rounds after it doubled the sweeps."""
     return min(float(opts.improve_rtol), 0.5 * float(opts.tol) / (1.0 + float(np.max(J, initial=0.0))))
 
 
@@ -280,9 +297,13 @@ def _slow(c1: float, c2: float, n2: int, scale: float) -> bool:
 
 
 def _to_machine_precision(work: _Work, prows, J, lo, opts, linear: str):
-    """The policy's system swept to machine precision; returns (sweeps, whether the sweeps are too slow)."""
-    scale = 1.0 + float(np.max(J[lo:lo + prows[3].size], initial=0.0))
+    """The policy's system swept until the distance left to its solution, from the measured rate of the sweeps,
+    is at most ``_END_RTOL * max J`` (and ``_END_TOL_SHARE * tol``), or as far as doubles get; returns (sweeps,
+    whether the sweeps are too slow)."""
+    top = float(np.max(J[lo:lo + prows[3].size], initial=0.0))
+    scale = 1.0 + top
     tol_eval = 8.0 * _EPS * scale
+    close = min(_END_RTOL * top, _END_TOL_SHARE * float(opts.tol))  # the distance to J_mu that is enough
     omega = float(opts.omega)
     previous = lowest = np.inf
     first = None
@@ -292,11 +313,17 @@ def _to_machine_precision(work: _Work, prows, J, lo, opts, linear: str):
         sweeps += done
         if last <= tol_eval:
             return sweeps, False
+        if 0.0 < last < previous < np.inf and done:  # the distance left, from the rate of these sweeps: sum of c rho^k
+            rho = (last / previous) ** (1.0 / done)
+            if last * rho / (1.0 - rho) <= close:
+                return sweeps, False
         if first is None:
             first = last
         elif linear == "auto" and sweeps >= 32 and _slow(first, last, sweeps - 8, scale):
             return sweeps, True
         if last >= previous:  # over-relaxation does not contract here, rounding noise, or no contraction at all
+            if lowest <= close:  # stopped falling within reach: rounding noise, which more sweeps do not cut
+                return sweeps, False
             omega = 1.0
         if last < lowest:
             lowest, stall = last, 0
@@ -319,7 +346,7 @@ def _solve_component(work: _Work, lo: int, hi: int, J, mu, opts, counts: _Counts
         return True
     rounds = sweeps = 0
     k = hi - lo
-    improve_rtol = float(opts.improve_rtol)
+    improve_rtol = _tol_rtol(opts, J[lo:hi])
     prows = work.policy(mu, lo, hi)
     half = max(int(opts.eval_sweeps) // 2, 1)
     while rounds < int(opts.max_rounds):
@@ -502,12 +529,12 @@ def modified_policy_iteration(model: TransitionModel,
     J[T] = 0.0
     J[work_ids] = Jw
     del work, Jw, mu
-    Q, qmin = np.empty((n, m)), np.empty(n)
+    qmin = np.empty(n)
     policy = np.empty(n, dtype=np.int64)
     tied = np.empty(g.cost.size, dtype=bool)
     tie_rtol = float(opts.tie_rtol)
-    residual, top, n_term = K.q_and_residual(g.gptr, g.cptr, P.indices, P.data, g.cost, g.cact, T, m, J, Q, qmin,
-                                             g.disc, tie_rtol, policy, tied)
+    residual, top, n_term = K.q_and_residual(g.gptr, g.cptr, P.indices, P.data, g.cost, g.cact, T, m, J,
+                                             np.empty((0, m)), qmin, g.disc, tie_rtol, policy, tied)
     if K.cheap_rows(g.cost, tie_rtol * (1.0 + top)) > m * n_term:  # zero-cost cycles possible: the progress rule
         if reverse is None:
             reverse = _reverse(K, g, P, n)
@@ -516,8 +543,20 @@ def modified_policy_iteration(model: TransitionModel,
     seconds = time.perf_counter() - t0
     stats = SolveStats(iterations=counts.most, backups=counts.backups, seconds=seconds, residual=residual,
                        converged=bool(counts.converged and residual <= opts.tol))
-    return SolveResult(J=J, policy=policy, Q=Q, method="modified_policy_iteration", stats=stats, hopeless=~live,
-                       lower=lower, upper=upper)
+    return SolveResult(J=J, policy=policy, Q=DeferredQ(model, J), method="modified_policy_iteration", stats=stats,
+                       hopeless=~live, lower=lower, upper=upper)
+
+
+class DeferredQ:
+    """``Q`` of ``model`` at ``J``, computed when called (:attr:`SolveResult.Q` on first access): the same floats as
+    the solve's own (``q_and_residual``), without an ``n_states x n_actions`` array in every solve."""
+
+    def __init__(self, model: TransitionModel, J: np.ndarray) -> None:
+        self.model, self.J = model, J
+
+    def __call__(self) -> np.ndarray:
+        model = self.model
+        return q_from_J(positive_P(model), masked_cost(model), model.terminal, self.J, discount_rows(model))
 
 
 def _reverse(K, g: _Grouped, P, n: int):
@@ -544,19 +583,18 @@ def _prepare(K, model: TransitionModel, P, T: np.ndarray):
     new_id[work_ids] = np.arange(work_ids.size, dtype=np.int32)
     sptr, ent0, width = K.work_counts(g.gptr, g.cptr, P.indices, P.data, allowed, work_ids, new_id, T, g.disc,
                                       _ELL_SLACK)
-    *rows, mu, band = K.work_rows(g.gptr, g.cptr, P.indices, P.data, g.cost, g.cact, allowed, new_id, level, T, g.disc,
-                                  sptr, ent0, width)
+    *rows, mu, band, step_cost = K.work_rows(g.gptr, g.cptr, P.indices, P.data, g.cost, g.cact, allowed, new_id,
+                                             level, T, g.disc, sptr, ent0, width, _START_MAX_SCALE)
     del sptr, ent0
     # The largest factor below 1 of the rows that can be chosen (the start counts hops discounted by it).
     b = float(np.max(g.disc[allowed], initial=0.0)) if g.disc.size else 1.0
     del new_id, allowed
     work = _Work(K, (*rows, band, width))
     del rows
-    pos = work.wcost[work.wcost > 0]
     # Start above J* where possible: greedy policies of an underestimate walk into the states they
     # underestimate, and every round then climbs slowly (measured: 35 rounds at 1e6 states from
     # c_min * hops, 26 from 1.5 * mean cost * hops).
-    J = _START_FACTOR * (float(pos.mean()) if pos.size else 0.0) * _discounted_hops(level[work_ids], b)
+    J = _START_FACTOR * step_cost * _discounted_hops(level[work_ids], b)
     return g, live, work, mu, work_ids, J, reverse
 
 

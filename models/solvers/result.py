@@ -55,7 +55,10 @@ class SolveResult:
     policy : int array, shape (n_states,)
         Optimal action index; ``-1`` at terminal and hopeless states.
     Q : float array, shape (n_states, n_actions)
-        ``Q[i, u] = cost[i, u] + sum_j p_ij(u) J[j]``.
+        ``Q[i, u] = cost[i, u] + sum_j p_ij(u) J[j]`` (``inf`` at disabled actions, 0 at terminal states).
+        A solver may pass a function of no arguments instead: ``Q`` is then computed on first access and
+        kept (``modified_policy_iteration`` does, since a model of 17 actions mostly disabled, a PRISM
+        import, makes ``Q`` the largest array of the solve).
     method : str
         The method that produced it (``"graph"``, ``"policy_iteration"``, ``"value_iteration"``,
         ``"modified_policy_iteration"``).
@@ -75,6 +78,13 @@ class SolveResult:
     hopeless: np.ndarray
     lower: np.ndarray | None = None
     upper: np.ndarray | None = None
+
+    def __getattribute__(self, name: str):
+        value = object.__getattribute__(self, name)
+        if name == "Q" and callable(value):  # deferred by the solver: computed on first access, then kept
+            value = value()
+            object.__setattr__(self, "Q", value)
+        return value
 
     def policy_table(self, model: TransitionModel) -> PolicyTable:
         """One row per state of the solved ``model``: its coordinates, the optimal control, ``J*`` (:mod:`models.tables`).

@@ -1,0 +1,82 @@
+"""The large-model engine's start, its end and its deferred ``Q``: the start's cost per step ignores nearly pure
+self loops, the end stops as close to the policy's value as the tie rule needs, and ``Q`` computed on demand is
+the model's ``Q`` at the returned ``J``, against policy iteration and a direct matrix product.
+"""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import scipy.sparse as sp
+
+from models.maze import grid_maze
+from models.solvers import greedy_policy, modified_policy_iteration, policy_iteration
+from models.solvers._core import discount_rows, masked_cost, positive_P, q_from_J
+from models.transition import TransitionModel
+from tests.helpers import random_ssp
+
+
+def chain_with_sticky_action(n: int = 300, stay: float = 1.0 - 1e-12) -> TransitionModel:
+    """States ``0 .. n - 1`` in a line to the goal ``n - 1``: action 0 steps on at cost 1, action 1 stays put with
+    probability ``stay`` (else steps on) at cost 1, so that its row, its self loop solved for, costs
+    ``1 / (1 - stay)``."""
+    rows, cols, vals = [], [], []
+    for i in range(n - 1):
+        rows += [2 * i, 2 * i + 1, 2 * i + 1]
+        cols += [i + 1, i, i + 1]
+        vals += [1.0, stay, 1.0 - stay]
+    rows += [2 * (n - 1), 2 * (n - 1) + 1]
+    cols += [n - 1, n - 1]
+    vals += [1.0, 1.0]
+    P = sp.csr_matrix((vals, (rows, cols)), shape=(2 * n, n))
+    cost = np.ones((n, 2))
+    cost[-1] = 0.0
+    return TransitionModel.from_arrays(P, cost, np.arange(n) == n - 1)
+
+
+def test_the_start_cost_per_step_leaves_out_nearly_pure_self_loops():
+    from models.solvers import _ssp_kernels as K
+    from models.solvers.mpi import _START_FACTOR, _prepare
+
+    m = chain_with_sticky_action()
+    _, _, work, _, work_ids, J, _ = _prepare(K, m, positive_P(m), np.asarray(m.terminal))
+    assert work.wcost.max() > 1e11  # the sticky rows, self loops solved for
+    hops = (m.n_states - 1 - work_ids).astype(float)  # one step on per hop
+    np.testing.assert_allclose(J, _START_FACTOR * 1.0 * hops, rtol=1e-15)
+    r = modified_policy_iteration(m)
+    np.testing.assert_allclose(r.J, policy_iteration(m).J, rtol=1e-13)
+    assert r.policy[:-1].tolist() == [0] * (m.n_states - 1)
+
+
+def test_the_end_is_as_close_as_the_tie_rule_needs_on_mazes_and_open_grids():
+    # The end stops at a distance of about 1e-13 max J from the policy's value (from the measured rate of the
+    # sweeps), and switching takes every improvement above tol / 2 from the first round: J agrees with exact
+    # policy iteration far inside the 1e-9 tie band, and so does the policy.
+    for maze in (grid_maze((30, 30), slip=0.2, seed=4), grid_maze((30, 30), wall_density=0.0, slip=0.2, seed=4)):
+        r, exact = modified_policy_iteration(maze), policy_iteration(maze)
+        fin = np.isfinite(exact.J)
+        assert r.stats.converged and r.stats.residual <= 1e-9
+        assert np.max(np.abs(r.J[fin] - exact.J[fin])) <= 1e-11 * np.max(exact.J[fin])
+        assert np.array_equal(r.policy, exact.policy)
+
+
+def test_deferred_q_is_the_models_q_at_the_returned_J_computed_once():
+    m = random_ssp(7, 400, 4, 3, stochastic=True)
+    enabled = np.random.default_rng(7).random((m.n_states, m.n_actions)) < 0.6
+    enabled[np.arange(m.n_states), 0] = True
+    keep = sp.diags(enabled.ravel().astype(float))
+    masked = TransitionModel.from_arrays(keep @ m.P, np.where(enabled, m.cost, 0.0), m.terminal, enabled=enabled)
+    for model in (m, masked, m.with_discount(0.9)):
+        r = modified_policy_iteration(model)
+        assert callable(vars(r)["Q"])  # not computed by the solve
+        Q = r.Q
+        assert r.Q is Q and not callable(vars(r)["Q"])
+        direct = q_from_J(positive_P(model), masked_cost(model), model.terminal, r.J, discount_rows(model))
+        np.testing.assert_array_equal(Q, direct)
+        np.testing.assert_allclose(Q, policy_iteration(model).Q, rtol=1e-12, atol=1e-12)
+        assert np.array_equal(np.isinf(Q[~model.terminal]), ~np.asarray(model.enabled)[~model.terminal]
+                              | ~np.isfinite(r.J[~model.terminal])[:, None])
+        assert np.array_equal(greedy_policy(model, r.J), r.policy)
+        again = pickle.loads(pickle.dumps(modified_policy_iteration(model)))
+        np.testing.assert_array_equal(again.Q, Q)
