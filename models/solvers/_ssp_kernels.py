@@ -66,6 +66,26 @@ def compact_rows(indptr, n, m):
 
 
 @nb.njit(**_OPTS)
+def take_rows(a, grow):
+    """``a[grow]`` (:func:`compact_rows`' model rows of the grouped rows) in one compiled pass."""
+    out = np.empty(grow.size, dtype=a.dtype)
+    for q in range(grow.size):
+        out[q] = a[grow[q]]
+    return out
+
+
+@nb.njit(**_OPTS)
+def has_cheap_row(ccost, qstate, m, terminal, zero):
+    """Whether a grouped row of a non-terminal state costs at most ``zero`` (``qstate`` of length 0: the identity
+    grouping, ``m`` rows per state)."""
+    ident = qstate.size == 0
+    for q in range(ccost.size):
+        if ccost[q] <= zero and not terminal[q // m if ident else qstate[q]]:
+            return True
+    return False
+
+
+@nb.njit(**_OPTS)
 def reverse_entries(cptr, cidx, n, rrow):
     """Reverse adjacency over stored entries: for state ``j``, the rows ``q`` with ``p[q, j] > 0``.
 
@@ -308,25 +328,18 @@ def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, termi
     self-loop probability ``d`` solved for (cost and probabilities scaled by ``1 / (1 - d)``), so
     that a Gauss-Seidel backup is exact in ``J(s)``. Pure self loops (``d >= 1``: never strictly
     better than another action) are left out. ``disc`` (length 0 if none): the rows of a
-    discounted model's SSP form, whose stop state is terminal.
-
-    The start policy ``mu`` (a work row per state) is :func:`descending_policy`'s: per state the
-    row with the best ``cost / P(one hop closer)`` (``level``: hops to the terminal set; with
-    ``disc`` the stop state is closer too, ``P = d P(closer) + 1 - d``). Every state moves with
-    positive probability to a lower level and never leaves the live set: a proper policy.
+    discounted model's SSP form, whose stop state is terminal. The start policy ``mu`` (a work row
+    per state) is :func:`descending_policy`'s, a proper one.
 
     Pass 2, after :func:`work_counts` (``sptr``, ``ent0``, ``width``): the model read in its own state
-    order (sequential memory), each state's rows written at its sweep position (measured faster than
-    reading in sweep order, on PRISM imports and mazes alike); ``width > 0``: ELL rows, padded with
-    probability 0 on the row's own state (``wptr[q] = q * width``). Returns ``sptr, wact, wptr, widx,
-    wdat, wcost, wexit, mu`` (``wexit[q]``: the row enters the terminal set or the stop state), the
-    band (the largest ``|j - s|`` over the entries) and the mean positive ``wcost`` of the rows whose
-    self loop scales their cost by at most ``max_scale`` (0 if none): the start's cost per step, which a
-    nearly pure self loop's ``c / (1 - d)`` would not tell (measured on an Acrobot vertex model:
-    rows of cost 6e15 among rows of cost 1 and 2 made the start 1e10 times too high, and the solve
-    took twice the sweeps).
+    order, last state first, each state's rows written at its sweep position (faster than reading in
+    sweep order, on PRISM imports and mazes alike; last first, the writes within a level run forward:
+    1.35x faster on firewire at delay 36); ``width > 0``: ELL rows, padded with probability 0 on the
+    row's own state (``wptr[q] = q * width``). Returns ``sptr, wact, wptr, widx, wdat, wcost, wexit,
+    mu`` (``wexit[q]``: the row enters the terminal set or the stop state), the band (the largest
+    ``|j - s|`` over the entries) and the mean positive ``wcost`` of the rows whose self loop scales
+    their cost by at most ``max_scale`` (0 if none): the start's cost per step.
     """
-
     n = new_id.size
     k = sptr.size - 1
     nq = sptr[k]
@@ -341,9 +354,8 @@ def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, termi
     wexit = np.zeros(nq, dtype=np.bool_)
     mu = np.full(k, -1, dtype=np.int64)
     band = 0
-    c_sum = 0.0
-    c_count = 0
-    for i in range(n):  # pass 2: fill
+    c_sum, c_count = 0.0, 0
+    for i in range(n - 1, -1, -1):  # pass 2: fill, last state first (within a level the sweep order's own)
         s = new_id[i]
         if s < 0:
             continue
@@ -354,15 +366,13 @@ def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, termi
         for r in range(gptr[i], gptr[i + 1]):
             if not allowed[r]:
                 continue
-            a = cptr[r]
-            z = cptr[r + 1]
+            a, z = cptr[r], cptr[r + 1]
             d = 0.0
             for e in range(a, z):
                 if cidx[e] == i:
                     d += cdat[e]
             dr = disc[r] if discounted else 1.0
-            if discounted:
-                d *= dr
+            d *= dr
             if d >= 1.0:
                 continue
             sc = 1.0 / (1.0 - d)
@@ -379,14 +389,11 @@ def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, termi
                     exits = True
                     continue
                 t = new_id[j]
-                p = cdat[e]
-                if discounted:
-                    p *= dr
+                p = cdat[e] * dr if discounted else cdat[e]
                 widx[f] = t
                 wdat[f] = p * sc
                 f += 1
-                if abs(t - s) > band:
-                    band = abs(t - s)
+                band = max(band, abs(t - s))
             if width > 0:
                 while f < wptr[q] + width:  # ELL padding: probability 0 on the row's own state
                     widx[f] = s
@@ -1095,6 +1102,34 @@ def policy_row_residual(wptr, widx, wdat, wcost, mu, J):
         g_max = max(g_max, wcost[q])
         width = max(width, wptr[q + 1] - wptr[q])
     return res, g_min, g_max, width
+
+
+@nb.njit(**_OPTS)
+def policy_descends(wptr, widx, wdat, wcost, wexit, mu):
+    """Whether every work state's policy row enters the terminal set (or the stop state) or moves with positive
+    probability to an earlier position: a proof that ``mu`` is proper, in one pass that stops at the first state
+    without such a step.
+
+    From any state, such steps form a path of positive probability whose position falls until a row
+    that exits, so the policy leaves the work states with positive probability from each of them, and
+    (finitely many states) almost surely. The sweep order runs outward from the terminal set, so on
+    models explored forward (every PRISM model measured) the optimal policy passes; a maze's often does
+    not, and then :func:`policy_is_proper` decides.
+    """
+    for s in range(mu.size):
+        q = mu[s]
+        if q < 0 or wcost[q] == np.inf:
+            return False
+        if wexit[q]:
+            continue
+        down = False
+        for e in range(wptr[q], wptr[q + 1]):
+            if widx[e] < s and wdat[e] > 0.0:
+                down = True
+                break
+        if not down:
+            return False
+    return True
 
 
 @nb.njit(**_OPTS)

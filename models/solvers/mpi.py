@@ -40,8 +40,10 @@ Steps (all on whole arrays, the loops in :mod:`models.solvers._ssp_kernels`):
    within ``1e-13 * max J`` (or the change of a sweep within a few ulps, if doubles
    get no closer) -- and the component's Bellman residual must be below ``tol``,
    else its rounds go on. Then ``Q`` computed on the model itself gives the
-   residual that is reported; the final policy is proper when its own residual is
-   below its smallest cost (see ``_proper_by_residual``), else graph search decides.
+   residual that is reported; the final policy is proper when every state's row
+   exits or steps to an earlier position (``policy_descends``, one pass), or when its
+   own residual is below its smallest cost (see ``_proper_by_residual``), else graph
+   search decides.
 
 Should the policy end up improper (possible only with zero-cost cycles), the
 exact :func:`~models.solvers.policy_iteration` answers instead.
@@ -212,15 +214,9 @@ class _Grouped:
             self.disc = _NO_FLOAT if disc is None else disc.copy()
         else:
             self.gptr, self.cptr, self.cact, self.qstate, grow = K.compact_rows(P.indptr, n, m)
-            self.cost = cost[grow]
-            self.disc = _NO_FLOAT if disc is None else disc[grow]
+            self.cost = K.take_rows(cost, grow)
+            self.disc = _NO_FLOAT if disc is None else K.take_rows(disc, grow)
         self.leave = _NO_BOOL if self.disc.size == 0 else self.disc < 1.0
-
-    def state_of_rows(self, m: int) -> np.ndarray:
-        """The state of every grouped row."""
-        if self.qstate.size or self.cost.size == 0:
-            return self.qstate
-        return np.arange(self.cost.size) // m
 
 
 class _Work:
@@ -518,8 +514,8 @@ def modified_policy_iteration(model: TransitionModel,
     T = np.ascontiguousarray(model.terminal, dtype=bool)
     g, live, work, mu, work_ids, Jw, reverse = _prepare(K, model, P, T)
     work, Jw, mu, work_ids, counts = _solve(K, work, Jw, mu, work_ids, opts)
-    proper = _proper_by_residual(K, work, mu, Jw) or bool(
-        K.policy_is_proper(work.wptr, work.widx, work.wdat, work.wcost, work.wexit, mu))
+    rows = (work.wptr, work.widx, work.wdat, work.wcost, work.wexit, mu)
+    proper = bool(K.policy_descends(*rows)) or _proper_by_residual(K, work, mu, Jw) or bool(K.policy_is_proper(*rows))
     if not proper:  # zero-cost cycles fooled the rounds: the exact method answers
         return policy_iteration(model)
     lower = upper = None
@@ -576,7 +572,7 @@ def _prepare(K, model: TransitionModel, P, T: np.ndarray):
     g = _Grouped(K, model, P)
     rptr, rrow = _reverse(K, g, P, n)
     live, allowed, order, level = K.prob1e(g.cptr, P.indices, g.qstate, m, rptr, rrow, T, g.leave)
-    reverse = (rptr, rrow) if np.any(g.cost[~T[g.state_of_rows(m)]] <= ZERO_COST) else None  # memory at 1e7
+    reverse = (rptr, rrow) if K.has_cheap_row(g.cost, g.qstate, m, T, ZERO_COST) else None  # memory at 1e7
     del rptr, rrow
     work_ids = K.level_order(order, level, T)  # by hop distance, the model's last-numbered first
     new_id = np.full(n, -1, dtype=np.int32)

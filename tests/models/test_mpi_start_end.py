@@ -9,12 +9,14 @@ import pickle
 
 import numpy as np
 import scipy.sparse as sp
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from models.maze import grid_maze
 from models.solvers import greedy_policy, modified_policy_iteration, policy_iteration
 from models.solvers._core import discount_rows, masked_cost, positive_P, q_from_J
 from models.transition import TransitionModel
-from tests.helpers import random_ssp
+from tests.helpers import random_ssp, ssp
 
 
 def chain_with_sticky_action(n: int = 300, stay: float = 1.0 - 1e-12) -> TransitionModel:
@@ -80,3 +82,42 @@ def test_deferred_q_is_the_models_q_at_the_returned_J_computed_once():
         assert np.array_equal(greedy_policy(model, r.J), r.policy)
         again = pickle.loads(pickle.dumps(modified_policy_iteration(model)))
         np.testing.assert_array_equal(again.Q, Q)
+
+
+@settings(max_examples=80, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(2, 40), m=st.integers(1, 3), zero=st.sampled_from([0.0, 0.5]))
+def test_a_policy_that_descends_is_proper_by_graph_search(seed, n, m, zero):
+    from models.solvers import _ssp_kernels as K
+    from models.solvers.mpi import _prepare
+
+    model = random_ssp(seed, n, m, 1, stochastic=bool(seed % 2), zero_cost_rate=zero)
+    _, _, work, mu, _, _, _ = _prepare(K, model, positive_P(model), np.asarray(model.terminal))
+    rng = np.random.default_rng(seed)
+    k = mu.size
+    for trial in range(6):  # the start policy (proper by construction), then random work rows per state
+        pol = mu if trial == 0 else (work.sptr[:-1] + rng.integers(0, np.maximum(np.diff(work.sptr), 1))).astype(
+            np.int64)
+        rows = (work.wptr, work.widx, work.wdat, work.wcost, work.wexit, pol)
+        proper = bool(K.policy_is_proper(*rows))
+        if K.policy_descends(*rows):
+            assert proper
+        if trial == 0 and k:
+            assert proper
+
+
+def test_a_zero_cost_cycle_does_not_descend():
+    from models.solvers import _ssp_kernels as K
+    from models.solvers.mpi import _prepare
+
+    # States 0 and 1 swap at cost 0 (action 0) or pay 1 to reach the goal 2 (action 1).
+    model = ssp({(0, 0): {1: 1.0}, (0, 1): {2: 1.0}, (1, 0): {0: 1.0}, (1, 1): {2: 1.0}},
+                {(0, 1): 1.0, (1, 1): 1.0}, 3, 2, [2])
+    _, _, work, _, _, _, _ = _prepare(K, model, positive_P(model), np.asarray(model.terminal))
+    for actions, proper in (((0, 0), False), ((1, 1), True), ((0, 1), True), ((1, 0), True)):
+        pol = np.array([work.sptr[s] + int(np.flatnonzero(work.wact[work.sptr[s]:work.sptr[s + 1]] == u)[0])
+                        for s, u in enumerate(actions)], dtype=np.int64)
+        rows = (work.wptr, work.widx, work.wdat, work.wcost, work.wexit, pol)
+        assert bool(K.policy_is_proper(*rows)) == proper
+        if not proper:
+            assert not K.policy_descends(*rows)
+    assert modified_policy_iteration(model).J.tolist() == [1.0, 1.0, 0.0]
