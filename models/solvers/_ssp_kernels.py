@@ -317,6 +317,20 @@ def work_counts(gptr, cptr, cidx, cdat, allowed, work, new_id, terminal, disc, e
 
 
 @nb.njit(**_OPTS)
+def _runs_backward(new_id):
+    """Whether more consecutive states of the model's numbering lie one sweep position apart backwards than
+    forwards (a model explored forward, ordered by :func:`level_order`)."""
+    back = 0
+    ahead = 0
+    for i in range(new_id.size - 1):
+        if new_id[i] >= 0 and new_id[i + 1] >= 0:
+            d = new_id[i + 1] - new_id[i]
+            back += d == -1
+            ahead += d == 1
+    return back > ahead
+
+
+@nb.njit(**_OPTS)
 def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, terminal, disc, sptr, ent0, width,
               max_scale):
     """The work states' allowed rows in sweep order, columns renumbered, self loops solved for, terminal columns
@@ -331,14 +345,14 @@ def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, termi
     discounted model's SSP form, whose stop state is terminal. The start policy ``mu`` (a work row
     per state) is :func:`descending_policy`'s, a proper one.
 
-    Pass 2, after :func:`work_counts` (``sptr``, ``ent0``, ``width``): the model read in its own state
-    order, last state first, each state's rows written at its sweep position (faster than reading in
-    sweep order, on PRISM imports and mazes alike; last first, the writes within a level run forward:
-    1.35x faster on firewire at delay 36); ``width > 0``: ELL rows, padded with probability 0 on the
-    row's own state (``wptr[q] = q * width``). Returns ``sptr, wact, wptr, widx, wdat, wcost, wexit,
-    mu`` (``wexit[q]``: the row enters the terminal set or the stop state), the band (the largest
-    ``|j - s|`` over the entries) and the mean positive ``wcost`` of the rows whose self loop scales
-    their cost by at most ``max_scale`` (0 if none): the start's cost per step.
+    Pass 2, after :func:`work_counts` (``sptr``, ``ent0``, ``width``): the model read in its own order,
+    each state's rows written at its sweep position (faster than reading in sweep order), last state
+    first if :func:`_runs_backward` (1.35x faster on firewire at delay 36; on a 1e6 maze, where it
+    does not hold, first state first is 1.15x faster); ``width > 0``: ELL rows, padded with probability
+    0 on the row's own state (``wptr[q] = q * width``). Returns ``sptr, wact, wptr, widx, wdat, wcost,
+    wexit, mu`` (``wexit[q]``: the row enters the terminal set or the stop state), the band (largest
+    ``|j - s|``) and the mean positive ``wcost`` of rows whose self loop scales their cost by at most
+    ``max_scale`` (0 if none): the start's cost per step.
     """
     n = new_id.size
     k = sptr.size - 1
@@ -355,7 +369,9 @@ def work_rows(gptr, cptr, cidx, cdat, ccost, cact, allowed, new_id, level, termi
     mu = np.full(k, -1, dtype=np.int64)
     band = 0
     c_sum, c_count = 0.0, 0
-    for i in range(n - 1, -1, -1):  # pass 2: fill, last state first (within a level the sweep order's own)
+    back = _runs_backward(new_id)
+    for ii in range(n):  # pass 2: fill, in the direction whose writes run forward more often
+        i = n - 1 - ii if back else ii
         s = new_id[i]
         if s < 0:
             continue
