@@ -87,8 +87,8 @@ _START_MAX_SCALE = 1e3
 #: The end sweeps the final policy's system until the distance left to its solution, estimated from the
 #: measured rate ``rho`` of the last sweeps as ``change * rho / (1 - rho)``, is at most this times ``max J``
 #: (and :data:`_END_TOL_SHARE` times ``tol``), or as far as doubles get: far inside the tie rule's 1e-9.
-#: Going on to the last ulps took 38% more sweeps on an open 1e5-state grid, whose exactly tied actions
-#: keep the last bits moving, and 12% on Acrobot's vertex model.
+#: Going on to the last ulps took 7% more sweeps on Acrobot's vertex model (127 backups per state against
+#: 118) and 4% on a 1e5-state slip maze (228 against 220).
 _END_RTOL = 1e-13
 _END_TOL_SHARE = 0.05
 #: The exact end starts after a Bellman sweep without switches that changed ``J`` by at most this times ``tol``.
@@ -274,9 +274,9 @@ def _tol_rtol(opts, J: np.ndarray) -> float:
     """The switching threshold: improvements below ``improve_rtol * (1 + J)`` but above ``tol / 2`` must be taken,
     those of rounding noise must not (at 0, exactly tied actions of a symmetric model switch back and forth on the
     last bits for dozens of rounds: measured 39 rounds instead of 8 on an open 1e5-state grid). Used from the
-    first round, and again on a machine-precision end that left a residual above ``tol``: on that grid
-    (``J`` up to 600) ``improve_rtol`` alone left improvements of 3e-9 untaken until the end's check, and
-    the rounds after it doubled the sweeps."""
+    first round, and again on an end that left a residual above ``tol``: on that grid ``improve_rtol`` alone
+    left improvements above ``tol`` untaken until the end's check, and the rounds after it took the solve to
+    575 backups per state, against 255 with this threshold from the first round."""
     return min(float(opts.improve_rtol), 0.5 * float(opts.tol) / (1.0 + float(np.max(J, initial=0.0))))
 
 
