@@ -545,10 +545,11 @@ def modified_policy_iteration(model: TransitionModel,
 
 class DeferredQ:
     """``Q`` of ``model`` at ``J``, computed when called (:attr:`SolveResult.Q` on first access): the same floats as
-    the solve's own (``q_and_residual``), without an ``n_states x n_actions`` array in every solve."""
+    the solve's own (``q_and_residual``), without an ``n_states x n_actions`` array in every solve. ``J`` is
+    copied: changing the result's ``J`` in place before the first access does not change ``Q``."""
 
     def __init__(self, model: TransitionModel, J: np.ndarray) -> None:
-        self.model, self.J = model, J
+        self.model, self.J = model, J.copy()
 
     def __call__(self) -> np.ndarray:
         model = self.model
