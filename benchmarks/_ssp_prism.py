@@ -109,6 +109,13 @@ def rel_err(J: np.ndarray, ref: np.ndarray) -> float:
     return float(np.max(np.abs(J[fin] - ref[fin]) / (1.0 + np.abs(ref[fin])), initial=0.0))
 
 
+#: What the first of our calls does that the others do not (its time is shown apart).
+FIRST_CALL = ("Ours, first call: the first solve of a model with disabled actions also groups the model's rows by "
+              "state (one pass over its n_states x n_actions rows, most of them empty) and keeps that layout on the "
+              "model for its later solves; Storm builds its row-grouped matrix once, with the model, outside its "
+              "timed calls. Every other step (graph search, ordering, sweeps, residual) runs in every call.")
+
+
 def run_case(case, args, skips: dict) -> dict:
     """One case: build, import, our solve, Storm's race, the reference check."""
     import stormpy
@@ -121,7 +128,8 @@ def run_case(case, args, skips: dict) -> dict:
                                                constants=constants))
     n = model.n_states
     prop_text = rmin_formula(goal, reward)
-    res, ours = timed(lambda: solve(model), repeat=args.repeat)
+    calls = [timed(lambda: solve(model)) for _ in range(args.repeat)]  # the first one apart: see FIRST_CALL
+    res, ours, first = calls[-1][0], min(t for _, t in calls), calls[0][1]
     residual = bellman_residual(model, res.J)
     prop = stormpy.parse_properties(prop_text)[0]
     storm = storm_race(smodel, prop, args.repeat, args.storm_timeout, skips.setdefault(name, set()), STORM_RACE)
@@ -132,7 +140,7 @@ def run_case(case, args, skips: dict) -> dict:
     init = model.meta.get("initial")
     row = dict(case=f"{name} {constants}".strip(), file=name, constants=constants, n=n,
                choices=int(smodel.nr_choices), entries=int(smodel.transition_matrix.nr_entries), build_s=t_build,
-               import_s=t_import, ours_s=ours, our_method=res.method, residual=residual, storm=times,
+               import_s=t_import, ours_s=ours, ours_first_s=first, our_method=res.method, residual=residual, storm=times,
                storm_best=best, ratio=(numeric[best] / ours) if best else math.nan, reference=ref_kind,
                err_vs_reference=rel_err(res.J, ref),
                storm_best_err=rel_err(storm["_J"], ref) if storm["_J"] is not None else math.nan,
@@ -162,10 +170,10 @@ def prism_result(args, argv, result_cls):
                    provisional=args.quick)
     labels = [label for _, label, _ in STORM_RACE]
     r.table("Storm's shipped MDPs: one solve call, best of the repeats, in seconds",
-            ["model", "states", "choices", "build [s]", "import [s]", "ours", "our method", *labels,
+            ["model", "states", "choices", "build [s]", "import [s]", "ours", "ours, first call", "our method", *labels,
              "Storm best / ours", "residual", "J vs reference", "reference"],
             [[x["case"], f"{x['n']:,}", f"{x['choices']:,}", f"{x['build_s']:.2f}", f"{x['import_s']:.2f}",
-              f"{x['ours_s']:.4f}", x["our_method"],
+              f"{x['ours_s']:.4f}", f"{x['ours_first_s']:.4f}", x["our_method"],
               *[(f"{x['storm'][k]:.4f}" if isinstance(x["storm"].get(k), float) else str(x["storm"].get(k, "-")))
                 for k in labels],
               f"{x['ratio']:.2f}x ({x['storm_best']})", f"{x['residual']:.1e}", f"{x['err_vs_reference']:.1e}",
@@ -182,6 +190,7 @@ def prism_result(args, argv, result_cls):
             r.target(f"never slower than Storm's best method above 1e4 states ({where})", x["ratio"], ">=", 1.0,
                      unit="x", note=f"Storm's best: {x['storm_best']}")
     r.note(r.settings["timing"] + ".")
+    r.note(FIRST_CALL)
     r.note("Storm's methods at their default precision (1e-6 relative; the sound ones forced sound). A method stopped "
            f"after {args.storm_timeout:g} s on a model is not run on the larger instances of the same file.")
     return r

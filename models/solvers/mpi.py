@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -117,6 +118,8 @@ LU_MAX_STATES = 500_000
 LINEAR_SOLVES = ("auto", "sweeps", "lu")
 #: An undiscounted model's ``disc`` / ``leave`` (one compiled specialisation of each kernel for both kinds).
 _NO_FLOAT, _NO_BOOL, _NO_INT = np.empty(0), np.empty(0, dtype=np.bool_), np.empty(0, dtype=np.int32)
+#: The row-grouped layout of each live model with disabled actions (:func:`_grouped`), kept for its later solves.
+_GROUPED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 @dataclass(frozen=True)
@@ -217,6 +220,23 @@ class _Grouped:
             self.cost = K.take_rows(cost, grow)
             self.disc = _NO_FLOAT if disc is None else K.take_rows(disc, grow)
         self.leave = _NO_BOOL if self.disc.size == 0 else self.disc < 1.0
+
+
+def _grouped(K, model: TransitionModel, P) -> _Grouped:
+    """``_Grouped(K, model, P)``; for a model with disabled actions built once and kept while the model lives.
+
+    Such a model's ``P`` has ``n_states * n_actions`` rows, most of them empty (firewire at delay 100: 66M rows
+    for 9M enabled actions), and grouping them is one pass over all of them -- the row-grouped matrix that Storm
+    builds once, when it builds the model. The layout is a function of the model alone, and the model cannot
+    change (its arrays are read-only), so later solves reuse it; no kernel writes into it. A model with every
+    action enabled groups by identity in no time and keeps nothing.
+    """
+    if model.all_enabled or P is not model.P:
+        return _Grouped(K, model, P)
+    g = _GROUPED.get(model)
+    if g is None:
+        g = _GROUPED[model] = _Grouped(K, model, P)
+    return g
 
 
 class _Work:
@@ -570,7 +590,7 @@ def _prepare(K, model: TransitionModel, P, T: np.ndarray):
     Returns ``(grouped, live, work, mu, work_ids, J, reverse)``.
     """
     n, m = model.n_states, model.n_actions
-    g = _Grouped(K, model, P)
+    g = _grouped(K, model, P)
     rptr, rrow = _reverse(K, g, P, n)
     live, allowed, order, level = K.prob1e(g.cptr, P.indices, g.qstate, m, rptr, rrow, T, g.leave)
     reverse = (rptr, rrow) if K.has_cheap_row(g.cost, g.qstate, m, T, ZERO_COST) else None  # memory at 1e7

@@ -121,3 +121,41 @@ def test_a_zero_cost_cycle_does_not_descend():
         if not proper:
             assert not K.policy_descends(*rows)
     assert modified_policy_iteration(model).J.tolist() == [1.0, 1.0, 0.0]
+
+
+def _masked_random(seed: int, n: int, m: int, share: float = 0.5, discount=None) -> TransitionModel:
+    """A random SSP with about ``1 - share`` of its actions disabled (action 0 always enabled)."""
+    base = random_ssp(seed, n, m, 3, stochastic=True)
+    enabled = np.random.default_rng(seed).random((n, m)) < share
+    enabled[:, 0] = True
+    keep = sp.diags(enabled.ravel().astype(float))
+    return TransitionModel.from_arrays(keep @ base.P, np.where(enabled, base.cost, 0.0), base.terminal,
+                                       enabled=enabled, discount=discount)
+
+
+def test_the_row_grouped_layout_is_kept_for_later_solves_and_left_unchanged_by_them():
+    import gc
+
+    from models.solvers import mpi
+
+    for model in (_masked_random(3, 2000, 6), _masked_random(4, 2000, 6, discount=0.95)):
+        first = modified_policy_iteration(model)
+        g = mpi._GROUPED[model]
+        kept = {name: np.array(getattr(g, name), copy=True) for name in vars(g)}
+        for _ in range(2):
+            again = modified_policy_iteration(model)
+            assert mpi._GROUPED[model] is g
+            np.testing.assert_array_equal(again.J, first.J)
+            np.testing.assert_array_equal(again.policy, first.policy)
+            np.testing.assert_array_equal(again.Q, first.Q)
+        for name, before in kept.items():
+            np.testing.assert_array_equal(getattr(g, name), before, err_msg=name)
+        ref = policy_iteration(model)
+        np.testing.assert_allclose(first.J, ref.J, rtol=1e-9, atol=1e-9)
+    full = random_ssp(5, 500, 3, 3, stochastic=True)  # every action enabled: nothing kept
+    modified_policy_iteration(full)
+    assert full not in mpi._GROUPED
+    held = len(mpi._GROUPED)
+    del model, first, again, g
+    gc.collect()
+    assert len(mpi._GROUPED) == held - 1  # released with the model
