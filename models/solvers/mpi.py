@@ -79,7 +79,10 @@ _EPS = np.finfo(float).eps
 #: Evaluation sweeps per pass over memory (measured at 1e6 states: 8-16 about 1.4x faster than plain sweeps).
 _PIPELINE_DEPTH = 8
 #: ELL work rows (fixed-width sweeps) unless padding costs more than this times the entries plus one per row.
-_ELL_SLACK = 1.5
+#: Measured: Acrobot-v1's vertex model (rows of 1 to 16 entries, median 8, padded to 16: 1.39 times the entries
+#: plus rows) sweeps 1.15x faster as CSR; the double integrator, the pendulum, mazes, firewire and slipgrid (at
+#: most 1.0) keep ELL, which sweeps them 1.4-1.8x faster than CSR.
+_ELL_SLACK = 1.2
 #: Start ``J = _START_FACTOR * mean positive cost * hops to the terminal set``.
 _START_FACTOR = 1.5
 #: The start's mean cost per step leaves out rows whose self loop ``d`` scales their cost by more than this
