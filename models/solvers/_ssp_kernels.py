@@ -107,8 +107,9 @@ def reverse_entries(cptr, cidx, n, rrow):
 
 
 @nb.njit(**_OPTS)
-def _backward_bfs(rptr, rrow, qstate, m, terminal, row_ok, live, order, level, leave):
-    """BFS from the terminal set over reversed entries of rows with ``row_ok``; fills ``live``, ``order``, ``level``.
+def _backward_bfs(rptr, rrow, qstate, m, terminal, row_ok, live, order, level, leave, via):
+    """BFS from the terminal set over reversed entries of rows with ``row_ok``; fills ``live``, ``order``, ``level``
+    and ``via`` (the row through which each state was found; -1 for terminal states).
 
     Returns the number of states found (terminal states first in ``order``). With ``leave``
     (rows that also exit into the stop state of a discounted model; length 0 if none), the
@@ -127,6 +128,7 @@ def _backward_bfs(rptr, rrow, qstate, m, terminal, row_ok, live, order, level, l
             live[i] = True
             level[i] = 0
             order[k] = i
+            via[i] = -1
             k += 1
     head = 0
     for phase in range(2 if leave.size else 1):
@@ -139,6 +141,7 @@ def _backward_bfs(rptr, rrow, qstate, m, terminal, row_ok, live, order, level, l
                         live[i] = True
                         level[i] = top
                         order[k] = i
+                        via[i] = q
                         k += 1
         while head < k:  # breadth-first over reversed row_ok entries
             j = order[head]
@@ -152,6 +155,7 @@ def _backward_bfs(rptr, rrow, qstate, m, terminal, row_ok, live, order, level, l
                         live[i] = True
                         level[i] = lj
                         order[k] = i
+                        via[i] = q
                         k += 1
     return k
 
@@ -176,21 +180,27 @@ def prob1e(cptr, cidx, qstate, m, rptr, rrow, terminal, leave):
     order = np.empty(n, dtype=np.int64)
     level = np.zeros(n, dtype=np.int32)
     allowed = np.ones(nq, dtype=np.bool_)
-    k = _backward_bfs(rptr, rrow, qstate, m, terminal, allowed, live, order, level, leave)
+    via = np.full(n, -1, dtype=np.int64)
+    ident = qstate.size == 0
+    k = _backward_bfs(rptr, rrow, qstate, m, terminal, allowed, live, order, level, leave, via)
     while True:
-        dropped = False
+        found_by = False  # whether a dropped row found its state: only then can the search find less
         for q in range(nq):
             if not allowed[q]:
                 continue
             for e in range(cptr[q], cptr[q + 1]):
                 if not live[cidx[e]]:
                     allowed[q] = False
-                    dropped = True
+                    i = q // m if ident else qstate[q]
+                    found_by |= live[i] and via[i] == q
                     break
-        if not dropped:  # the same rows as the last search: the same set
+        # No dropped row found a state: the same search over the remaining rows finds the same states, in the
+        # same order and at the same levels, so its next pass drops nothing more (firewire at delay 100: one
+        # search of three skipped, 0.25 s).
+        if not found_by:
             break
         before = k
-        k = _backward_bfs(rptr, rrow, qstate, m, terminal, allowed, live, order, level, leave)
+        k = _backward_bfs(rptr, rrow, qstate, m, terminal, allowed, live, order, level, leave, via)
         if k == before:  # the new set is a subset of the old one: same size, same set, same allowed rows
             break
     return live, allowed, order[:k].copy(), level

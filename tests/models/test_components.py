@@ -291,3 +291,72 @@ def test_auto_picks_by_size_and_loads_no_numba_below_the_compiled_size():
             "solve(grid_maze((45, 45), slip=0.2)); solve(paper_maze())\nprint('numba' in sys.modules)\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def _prob1e(model: TransitionModel):
+    """The compiled Prob1E on ``model``'s grouped rows, its ``allowed`` placed back on the model's rows."""
+    from models.solvers import _ssp_kernels as K
+    from models.solvers import mpi
+    from models.solvers._core import positive_P
+
+    P = positive_P(model)
+    T = np.ascontiguousarray(model.terminal, dtype=bool)
+    g = mpi._Grouped(K, model, P)
+    rptr, rrow = mpi._reverse(K, g, P, model.n_states)
+    live, allowed, order, level = K.prob1e(g.cptr, P.indices, g.qstate, model.n_actions, rptr, rrow, T, g.leave)
+    rows = np.flatnonzero(np.diff(P.indptr) > 0)  # the grouped rows, in order
+    on_model = np.zeros(P.shape[0], dtype=bool)
+    on_model[rows if g.qstate.size else np.arange(P.shape[0])] = allowed
+    return live, on_model & (np.diff(P.indptr) > 0), order, level
+
+
+def _hops(model: TransitionModel, allowed: np.ndarray) -> np.ndarray:
+    """Hop distance to the terminal set over ``allowed`` rows (breadth-first, in plain numpy)."""
+    P = model.P.tocoo()
+    keep = allowed[P.row]
+    src, dst = P.row[keep] // model.n_actions, P.col[keep]
+    hops = np.where(model.terminal, 0, -1)
+    frontier, h = np.asarray(model.terminal), 0
+    while frontier.any():
+        h += 1
+        new = np.zeros(model.n_states, dtype=bool)
+        new[src[frontier[dst]]] = True
+        new &= hops < 0
+        hops[new] = h
+        frontier = new
+    return hops
+
+
+@settings(max_examples=120, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(2, 60), m=st.integers(1, 3), wide=st.booleans(),
+       discount=st.sampled_from([None, 0.9]))
+def test_the_compiled_prob1e_is_the_graph_fixed_point(seed, n, m, wide, discount):
+    from models.solvers._core import live_states
+
+    model = random_ssp(seed, n, m, 1 + seed % 2, stochastic=True)
+    model = with_disabled_actions(model, 3) if wide else model
+    model = model if discount is None else model.with_discount(discount)
+    live, allowed, order, level = _prob1e(model)
+    ref_live, ref_allowed = live_states(model)
+    np.testing.assert_array_equal(live, ref_live)
+    np.testing.assert_array_equal(allowed, ref_allowed & np.repeat(ref_live, model.n_actions))
+    assert sorted(order.tolist()) == np.flatnonzero(live).tolist()
+    assert np.all(np.diff(level[order]) >= 0)  # breadth-first
+    if discount is None:
+        np.testing.assert_array_equal(level[live], _hops(model, allowed)[live])
+
+
+def test_prob1e_searches_again_only_when_a_dropped_row_found_its_state():
+    from tests.helpers import ssp
+
+    # s0's first action found it (goal) and is dropped (it may fall into the trap s1): s0 is hopeless.
+    lost = ssp({(0, 0): {2: 0.5, 1: 0.5}, (0, 1): {1: 1.0}, (1, 0): {1: 1.0}, (1, 1): {1: 1.0}},
+               {(0, 0): 1.0, (0, 1): 1.0, (1, 0): 1.0, (1, 1): 1.0}, 3, 2, [2])
+    # s0 was found through its safe first action; the dropped second one found nothing: s0 stays live.
+    kept = ssp({(0, 0): {2: 1.0}, (0, 1): {2: 0.5, 1: 0.5}, (1, 0): {1: 1.0}, (1, 1): {1: 1.0}},
+               {(0, 0): 1.0, (0, 1): 1.0, (1, 0): 1.0, (1, 1): 1.0}, 3, 2, [2])
+    for model, want in ((lost, [False, False, True]), (kept, [True, False, True])):
+        live, allowed, _, level = _prob1e(model)
+        assert live.tolist() == want
+        assert allowed.tolist() == [want[0] and model is kept, False, False, False, True, True]
+        assert np.isinf(solve(model).J[1]) and np.isinf(solve(model).J[0]) == (model is lost)
