@@ -27,6 +27,8 @@ import numba as nb
 import numpy as np
 
 _OPTS = dict(cache=True, nogil=True, boundscheck=False, error_model="numpy")
+#: Passes of :func:`policy_descends` after the first, over the states the first left unproven.
+_DESCENT_PASSES = 3
 
 
 @nb.njit(**_OPTS)
@@ -1133,29 +1135,57 @@ def policy_row_residual(wptr, widx, wdat, wcost, mu, J):
 @nb.njit(**_OPTS)
 def policy_descends(wptr, widx, wdat, wcost, wexit, mu):
     """Whether every work state's policy row enters the terminal set (or the stop state) or moves with positive
-    probability to an earlier position: a proof that ``mu`` is proper, in one pass that stops at the first state
-    without such a step.
+    probability to a state proven so: a proof that ``mu`` is proper, in one pass in sweep order and at most
+    :data:`_DESCENT_PASSES` more over the states it left unproven (each pass stops when it proves none).
 
-    From any state, such steps form a path of positive probability whose position falls until a row
-    that exits, so the policy leaves the work states with positive probability from each of them, and
-    (finitely many states) almost surely. The sweep order runs outward from the terminal set, so on
-    models explored forward (every PRISM model measured) the optimal policy passes; a maze's often does
-    not, and then :func:`policy_is_proper` decides.
+    From any proven state, such steps form a path of positive probability to a row that exits, so the
+    policy leaves the work states with positive probability from each of them, and (finitely many
+    states) almost surely. The sweep order runs outward from the terminal set, so on models explored
+    forward (every PRISM model measured) the optimal policy passes the first pass or the second
+    (firewire at delay 100: 4,956 of 3.6M states left by the first); a maze's often does not, and then
+    :func:`policy_is_proper` decides.
     """
-    for s in range(mu.size):
+    k = mu.size
+    ok = np.zeros(k, dtype=np.bool_)
+    left = np.empty(k, dtype=np.int64)
+    n_left = 0
+    for s in range(k):
         q = mu[s]
         if q < 0 or wcost[q] == np.inf:
             return False
-        if wexit[q]:
-            continue
-        down = False
-        for e in range(wptr[q], wptr[q + 1]):
-            if widx[e] < s and wdat[e] > 0.0:
-                down = True
-                break
-        if not down:
+        if not _proven_step(wptr, widx, wdat, wexit, q, ok):
+            left[n_left] = s
+            n_left += 1
+            if n_left > k // 8:  # far from a proof: the graph search is cheaper than more passes
+                return False
+        else:
+            ok[s] = True
+    for _ in range(_DESCENT_PASSES):
+        if n_left == 0:
+            return True
+        still = 0
+        for t in range(n_left):
+            s = left[t]
+            if _proven_step(wptr, widx, wdat, wexit, mu[s], ok):
+                ok[s] = True
+            else:
+                left[still] = s
+                still += 1
+        if still == n_left:
             return False
-    return True
+        n_left = still
+    return n_left == 0
+
+
+@nb.njit(**_OPTS)
+def _proven_step(wptr, widx, wdat, wexit, q, ok):
+    """Whether row ``q`` exits or moves with positive probability to a state marked ``ok``."""
+    if wexit[q]:
+        return True
+    for e in range(wptr[q], wptr[q + 1]):
+        if wdat[e] > 0.0 and ok[widx[e]]:
+            return True
+    return False
 
 
 @nb.njit(**_OPTS)

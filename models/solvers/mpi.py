@@ -41,7 +41,8 @@ Steps (all on whole arrays, the loops in :mod:`models.solvers._ssp_kernels`):
    get no closer) -- and the component's Bellman residual must be below ``tol``,
    else its rounds go on. Then ``Q`` computed on the model itself gives the
    residual that is reported; the final policy is proper when every state's row
-   exits or steps to an earlier position (``policy_descends``, one pass), or when its
+   exits or steps to a state proven so (``policy_descends``: one pass in sweep
+   order, up to three more over the states it leaves), or when its
    own residual is below its smallest cost (see ``_proper_by_residual``), else graph
    search decides.
 

@@ -159,3 +159,21 @@ def test_the_row_grouped_layout_is_kept_for_later_solves_and_left_unchanged_by_t
     del model, first, again, g
     gc.collect()
     assert len(mpi._GROUPED) == held - 1  # released with the model
+
+
+def test_a_policy_that_steps_forward_to_proven_states_descends():
+    from models.solvers import _ssp_kernels as K
+
+    def rows(succ: list[int], exits: set[int]):
+        k = len(succ)
+        wptr = np.arange(k + 1, dtype=np.int64)
+        widx = np.array(succ, dtype=np.int32)
+        wexit = np.array([s in exits for s in range(k)])
+        return wptr, widx, np.ones(k), np.ones(k), wexit, np.arange(k, dtype=np.int64)
+
+    # Positions 0-2 step forward (to 1-3), 3 exits, the other 96 step back: proven in three more passes.
+    forward = rows([1, 2, 3, 3, *range(3, 99)], {3})
+    assert K.policy_descends(*forward) and K.policy_is_proper(*forward)
+    # The same with 0-2 stepping among themselves (a cycle that never exits): not proper, not proven.
+    cycle = rows([1, 2, 0, 3, *range(3, 99)], {3})
+    assert not K.policy_descends(*cycle) and not K.policy_is_proper(*cycle)
