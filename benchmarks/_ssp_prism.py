@@ -7,7 +7,8 @@ edit of a temporary copy and then given like the others). Each is built once by 
 imported with ``models.prism.from_storm``; the query is ``Rmin=? [F goal]`` with the file's reward.
 
 Ours: ``models.solvers.solve(model)`` (``method="auto"``), best of ``--repeat`` calls, each to a Bellman residual
-<= 1e-9. Storm: value iteration, topological, policy iteration, optimistic value iteration, interval iteration and
+<= 1e-9; the first call is also shown apart (:data:`FIRST_CALL`: it groups the model's rows, which the others
+reuse). Storm: value iteration, topological, policy iteration, optimistic value iteration, interval iteration and
 sound value iteration, each at its default precision (the sound ones forced sound), best of ``--repeat`` calls of
 ``stormpy.model_checking`` on the model built above; each method runs in a forked process of its own that shares the
 built model and is stopped after ``--storm-timeout`` seconds (reported ``> T s``; a method stopped on a model is not
