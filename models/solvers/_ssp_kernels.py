@@ -1147,7 +1147,7 @@ def policy_descends(wptr, widx, wdat, wcost, wexit, mu):
     """
     k = mu.size
     ok = np.zeros(k, dtype=np.bool_)
-    left = np.empty(k, dtype=np.int64)
+    left = np.empty(k // 8 + 1, dtype=np.int64)  # more than k // 8 left: no proof here (below)
     n_left = 0
     for s in range(k):
         q = mu[s]

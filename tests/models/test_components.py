@@ -356,7 +356,7 @@ def test_prob1e_searches_again_only_when_a_dropped_row_found_its_state():
     kept = ssp({(0, 0): {2: 1.0}, (0, 1): {2: 0.5, 1: 0.5}, (1, 0): {1: 1.0}, (1, 1): {1: 1.0}},
                {(0, 0): 1.0, (0, 1): 1.0, (1, 0): 1.0, (1, 1): 1.0}, 3, 2, [2])
     for model, want in ((lost, [False, False, True]), (kept, [True, False, True])):
-        live, allowed, _, level = _prob1e(model)
+        live, allowed, _, _ = _prob1e(model)
         assert live.tolist() == want
         assert allowed.tolist() == [want[0] and model is kept, False, False, False, True, True]
         assert np.isinf(solve(model).J[1]) and np.isinf(solve(model).J[0]) == (model is lost)

@@ -63,12 +63,19 @@ def test_the_end_is_as_close_as_the_tie_rule_needs_on_mazes_and_open_grids():
         assert np.array_equal(r.policy, exact.policy)
 
 
+def _masked_random(seed: int, n: int, m: int, share: float = 0.5, discount=None) -> TransitionModel:
+    """A random SSP with about ``1 - share`` of its actions disabled (action 0 always enabled)."""
+    base = random_ssp(seed, n, m, 3, stochastic=True)
+    enabled = np.random.default_rng(seed).random((n, m)) < share
+    enabled[:, 0] = True
+    keep = sp.diags(enabled.ravel().astype(float))
+    return TransitionModel.from_arrays(keep @ base.P, np.where(enabled, base.cost, 0.0), base.terminal,
+                                       enabled=enabled, discount=discount)
+
+
 def test_deferred_q_is_the_models_q_at_the_returned_J_computed_once():
     m = random_ssp(7, 400, 4, 3, stochastic=True)
-    enabled = np.random.default_rng(7).random((m.n_states, m.n_actions)) < 0.6
-    enabled[np.arange(m.n_states), 0] = True
-    keep = sp.diags(enabled.ravel().astype(float))
-    masked = TransitionModel.from_arrays(keep @ m.P, np.where(enabled, m.cost, 0.0), m.terminal, enabled=enabled)
+    masked = _masked_random(7, 400, 4, share=0.6)
     for model in (m, masked, m.with_discount(0.9)):
         r = modified_policy_iteration(model)
         assert callable(vars(r)["Q"])  # not computed by the solve
@@ -121,16 +128,6 @@ def test_a_zero_cost_cycle_does_not_descend():
         if not proper:
             assert not K.policy_descends(*rows)
     assert modified_policy_iteration(model).J.tolist() == [1.0, 1.0, 0.0]
-
-
-def _masked_random(seed: int, n: int, m: int, share: float = 0.5, discount=None) -> TransitionModel:
-    """A random SSP with about ``1 - share`` of its actions disabled (action 0 always enabled)."""
-    base = random_ssp(seed, n, m, 3, stochastic=True)
-    enabled = np.random.default_rng(seed).random((n, m)) < share
-    enabled[:, 0] = True
-    keep = sp.diags(enabled.ravel().astype(float))
-    return TransitionModel.from_arrays(keep @ base.P, np.where(enabled, base.cost, 0.0), base.terminal,
-                                       enabled=enabled, discount=discount)
 
 
 def test_the_row_grouped_layout_is_kept_for_later_solves_and_left_unchanged_by_them():
