@@ -547,12 +547,14 @@ def work_components(sptr, wptr, widx):
 
 
 @nb.njit(**_OPTS)
-def permute_work(sptr, wact, wptr, widx, wdat, wcost, wexit, mu, comp, ncomp):
-    """The work rows renumbered component by component (downstream first, the old order within each).
+def permute_plan(sptr, wptr, mu, comp, ncomp):
+    """The work rows' renumbering component by component (downstream first, the old order within each).
 
-    Returns the new ``sptr, wact, wptr, widx, wdat, wcost, wexit, mu``, the old position of every
-    new one (``perm``), each component's first position (``cstart``) and the band, the largest
-    ``|j - s|`` over the entries between two states of one component.
+    Returns the old position of every new state (``perm``), the new position of every old one (``newpos``),
+    each component's first position (``cstart``), every new state's first row (``sptr``) and first entry
+    (``eptr``) and the new ``mu``. The rows' arrays follow one at a time (:func:`permute_entries`,
+    :func:`renumber_entries`, :func:`permute_wptr`, :func:`permute_rows`), and only per-state arrays are
+    made beside them.
     """
     k = sptr.size - 1
     cstart = np.zeros(ncomp + 1, dtype=np.int64)
@@ -568,39 +570,80 @@ def permute_work(sptr, wact, wptr, widx, wdat, wcost, wexit, mu, comp, ncomp):
         fill[comp[s]] += 1
         perm[t] = s
         newpos[s] = t
-    nq = wact.size
     sptr2 = np.empty(k + 1, dtype=np.int64)
-    wact2 = np.empty(nq, dtype=np.int32)
-    wptr2 = np.empty(nq + 1, dtype=np.int64)
-    widx2 = np.empty(widx.size, dtype=np.int32)
-    wdat2 = np.empty(wdat.size, dtype=np.float64)
-    wcost2 = np.empty(nq, dtype=np.float64)
-    wexit2 = np.empty(nq, dtype=np.bool_)
+    eptr = np.empty(k + 1, dtype=np.int64)
     mu2 = np.empty(k, dtype=np.int64)
     q2 = 0
     f2 = 0
-    band = 0
     for t in range(k):
         s = perm[t]
         sptr2[t] = q2
-        lo = cstart[comp[s]]
+        eptr[t] = f2
         mu2[t] = q2 + (mu[s] - sptr[s])
-        for q in range(sptr[s], sptr[s + 1]):
-            wact2[q2] = wact[q]
-            wcost2[q2] = wcost[q]
-            wexit2[q2] = wexit[q]
-            wptr2[q2] = f2
-            for e in range(wptr[q], wptr[q + 1]):
-                j = newpos[widx[e]]
-                widx2[f2] = j
-                wdat2[f2] = wdat[e]
-                f2 += 1
-                if j >= lo and abs(j - t) > band:
-                    band = abs(j - t)
-            q2 += 1
+        q2 += sptr[s + 1] - sptr[s]
+        f2 += wptr[sptr[s + 1]] - wptr[sptr[s]]
     sptr2[k] = q2
-    wptr2[nq] = f2
-    return sptr2, wact2, wptr2, widx2, wdat2, wcost2, wexit2, mu2, perm, cstart, band
+    eptr[k] = f2
+    return perm, newpos, cstart, sptr2, eptr, mu2
+
+
+@nb.njit(**_OPTS)
+def permute_entries(a, sptr, wptr, eptr, perm):
+    """An entry array of the work rows (``widx`` or ``wdat``) in the order of :func:`permute_plan`."""
+    out = np.empty(a.size, dtype=a.dtype)
+    for t in range(perm.size):
+        s = perm[t]
+        f = eptr[t]
+        for e in range(wptr[sptr[s]], wptr[sptr[s + 1]]):
+            out[f] = a[e]
+            f += 1
+    return out
+
+
+@nb.njit(**_OPTS)
+def renumber_entries(widx, newpos, eptr, cstart):
+    """``widx`` (already in the new order) renumbered in place to the new positions; returns the band, the
+    largest ``|j - s|`` over the entries between two states of one component."""
+    band = 0
+    c = 0
+    for t in range(eptr.size - 1):
+        while cstart[c + 1] <= t:
+            c += 1
+        lo = cstart[c]
+        for e in range(eptr[t], eptr[t + 1]):
+            j = newpos[widx[e]]
+            widx[e] = j
+            if j >= lo and abs(j - t) > band:
+                band = abs(j - t)
+    return band
+
+
+@nb.njit(**_OPTS)
+def permute_wptr(sptr, wptr, sptr2, eptr, perm):
+    """Every new row's first entry (the new ``wptr``) in the order of :func:`permute_plan`."""
+    nq = sptr2[-1]
+    wptr2 = np.empty(nq + 1, dtype=np.int64)
+    for t in range(perm.size):
+        q = sptr[perm[t]]
+        f = eptr[t]
+        for q2 in range(sptr2[t], sptr2[t + 1]):
+            wptr2[q2] = f
+            f += wptr[q + 1] - wptr[q]
+            q += 1
+    wptr2[nq] = eptr[-1]
+    return wptr2
+
+
+@nb.njit(**_OPTS)
+def permute_rows(a, sptr, sptr2, perm):
+    """A row array of the work rows (``wact``, ``wcost`` or ``wexit``) in the order of :func:`permute_plan`."""
+    out = np.empty(a.size, dtype=a.dtype)
+    for t in range(perm.size):
+        q = sptr[perm[t]]
+        for q2 in range(sptr2[t], sptr2[t + 1]):
+            out[q2] = a[q]
+            q += 1
+    return out
 
 
 @nb.njit(**_OPTS)

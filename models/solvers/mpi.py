@@ -243,6 +243,11 @@ def _grouped(K, model: TransitionModel, P) -> _Grouped:
     return g
 
 
+def _pipeline_block(band) -> int:
+    """Evaluation sweeps are pipelined over blocks wider than the band: same result, rows read once per group."""
+    return max(int(band) + 1, 512)
+
+
 class _Work:
     """The work rows (:func:`~models.solvers._ssp_kernels.work_rows`), with the sweep kernels bound to them."""
 
@@ -250,8 +255,28 @@ class _Work:
         self.K = K
         self.sptr, self.wact, self.wptr, self.widx, self.wdat, self.wcost, self.wexit, band, width = rows
         self.width = int(width)  # > 0: ELL rows of this width (wptr[q] = q * width)
-        # Evaluation sweeps pipelined over blocks wider than the band: same result, rows read once per group.
-        self.block = max(int(band) + 1, 512)
+        self.block = _pipeline_block(band)
+
+    def permute(self, mu, comp, ncomp):
+        """The rows renumbered component by component in place (:func:`~models.solvers._ssp_kernels.permute_plan`);
+        returns the new ``mu``, the old position of every new state and each component's first position.
+
+        One array is copied at a time and its old one freed: a perfect 1e6-state maze decomposes, and a copy of all
+        the work rows beside the old ones took its peak memory to 2.3-2.8 times the model's arrays.
+        """
+        K = self.K
+        perm, newpos, cstart, sptr, eptr, mu = K.permute_plan(self.sptr, self.wptr, mu, comp, ncomp)
+        self.wdat = K.permute_entries(self.wdat, self.sptr, self.wptr, eptr, perm)
+        self.widx = K.permute_entries(self.widx, self.sptr, self.wptr, eptr, perm)
+        band = K.renumber_entries(self.widx, newpos, eptr, cstart)
+        del newpos
+        self.wptr = K.permute_wptr(self.sptr, self.wptr, sptr, eptr, perm)
+        self.wact = K.permute_rows(self.wact, self.sptr, sptr, perm)
+        self.wcost = K.permute_rows(self.wcost, self.sptr, sptr, perm)
+        self.wexit = K.permute_rows(self.wexit, self.sptr, sptr, perm)
+        self.sptr = sptr
+        self.block = _pipeline_block(band)
+        return mu, perm, cstart
 
     def bellman(self, J, mu, improve_rtol, lo, hi, prows):
         """One Gauss-Seidel Bellman sweep of states ``lo:hi``; returns (change, switches, the policy's rows)."""
@@ -456,9 +481,7 @@ def _solve(K, work: _Work, J, mu, work_ids, opts):
         comp, ncomp = K.work_components(work.sptr, work.wptr, work.widx)
     cstart = np.array([0, k], dtype=np.int64)
     if ncomp > 1:
-        *rows, mu, perm, cstart, band = K.permute_work(work.sptr, work.wact, work.wptr, work.widx, work.wdat,
-                                                       work.wcost, work.wexit, mu, comp, ncomp)
-        work = _Work(K, (*rows, band, work.width))
+        mu, perm, cstart = work.permute(mu, comp, ncomp)
         J, work_ids = J[perm], work_ids[perm]
     del comp
     _solve_all(work, K, cstart, J, mu, opts, counts)

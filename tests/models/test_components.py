@@ -360,3 +360,55 @@ def test_prob1e_searches_again_only_when_a_dropped_row_found_its_state():
         assert live.tolist() == want
         assert allowed.tolist() == [want[0] and model is kept, False, False, False, True, True]
         assert np.isinf(solve(model).J[1]) and np.isinf(solve(model).J[0]) == (model is lost)
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(2, 80), m=st.integers(1, 3), zero=st.sampled_from([0.0, 0.3]),
+       ell=st.booleans())
+def test_the_rows_renumbered_in_place_are_the_same_rows_component_by_component(seed, n, m, zero, ell):
+    # _Work.permute copies one array at a time; the result must be the old rows, state by state, renumbered so that
+    # each component is contiguous and every entry stays in its own component or steps to an earlier one.
+    from models.solvers import _ssp_kernels as K
+    from models.solvers import mpi
+    from models.solvers._core import positive_P
+
+    model = random_ssp(seed=seed, n_states=n, n_actions=m, n_terminal=1, zero_cost_rate=zero, stochastic=True)
+    slack = mpi._ELL_SLACK
+    try:
+        mpi._ELL_SLACK = 10.0 if ell else 0.0  # both layouts: ELL rows (padded) and CSR rows
+        _, _, work, mu, _, _, _ = mpi._prepare(K, model, positive_P(model), np.asarray(model.terminal))
+    finally:
+        mpi._ELL_SLACK = slack
+    k = work.sptr.size - 1
+    if k == 0:
+        return
+    comp, ncomp = K.work_components(work.sptr, work.wptr, work.widx)
+    old = {a: getattr(work, a).copy() for a in ("sptr", "wact", "wptr", "widx", "wdat", "wcost", "wexit")}
+    mu0 = mu.copy()
+    assert (work.width > 0) == (ell and work.widx.size > 0)
+    block = mpi._pipeline_block
+    try:
+        mpi._pipeline_block = int  # the block is the band itself: checked below
+        mu2, perm, cstart = work.permute(mu, comp, ncomp)
+    finally:
+        mpi._pipeline_block = block
+    assert np.array_equal(np.sort(perm), np.arange(k))
+    newpos = np.empty(k, dtype=np.int64)
+    newpos[perm] = np.arange(k)
+    assert np.array_equal(np.diff(cstart), np.bincount(comp, minlength=ncomp))
+    assert np.all(np.diff(comp[perm]) >= 0)  # components contiguous, in Tarjan's order (downstream first)
+    band = 0
+    for t, s in enumerate(perm):
+        q0, q1, r0 = old["sptr"][s], old["sptr"][s + 1], work.sptr[t]
+        assert work.sptr[t + 1] - r0 == q1 - q0 and mu2[t] - r0 == mu0[s] - q0
+        for a in ("wact", "wcost", "wexit"):
+            assert np.array_equal(getattr(work, a)[r0:r0 + q1 - q0], old[a][q0:q1])
+        for q, r in zip(range(q0, q1), range(r0, r0 + q1 - q0)):
+            e, f = slice(old["wptr"][q], old["wptr"][q + 1]), slice(work.wptr[r], work.wptr[r + 1])
+            assert np.array_equal(work.widx[f], newpos[old["widx"][e]])
+            assert np.array_equal(work.wdat[f], old["wdat"][e])
+            lo, hi = cstart[comp[s]], cstart[comp[s] + 1]
+            assert np.all(work.widx[f] < hi)  # its own component or a downstream one
+            mine = work.widx[f][work.widx[f] >= lo]
+            band = max(band, int(np.max(np.abs(mine - t), initial=0)))
+    assert work.block == band
