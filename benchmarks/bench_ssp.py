@@ -216,12 +216,19 @@ def rows_for(n_states: int, slip: float, args, seed: int = 0, walls: float = 0.3
     best = min(storm, key=storm.get) if storm else None
     sound = {k: v for k, v in storm.items() if k in STORM_SOUND}
     best_sound = min(sound, key=sound.get) if sound else None
+    # Every Storm method run on this maze and stopped after --storm-timeout: the ratio is at least the timeout over
+    # ours (a lower bound: it can show a target met, never one missed).
+    stopped = not args.no_storm and not storm and all(
+        str(r["note"]).startswith(">") for r in out if r["tool"].startswith("storm "))
     for r in out:
-        r["ratio"], r["versus"] = math.nan, ""
+        r["ratio"], r["versus"], r["bound"] = math.nan, "", False
         if r["ours"] == "solve" and slip == 0 and "scipy csgraph.dijkstra" in by_tool:
             r["ratio"], r["versus"] = by_tool["scipy csgraph.dijkstra"] / r["seconds"], "scipy csgraph.dijkstra"
         elif r["ours"] == "solve" and slip > 0 and best:
             r["ratio"], r["versus"] = storm[best] / r["seconds"], best
+        elif r["ours"] == "solve" and slip > 0 and stopped:
+            r["ratio"], r["versus"] = args.storm_timeout / r["seconds"], f"every Storm method > {args.storm_timeout:g} s"
+            r["bound"] = True
         elif r["ours"] == "sound" and best_sound:
             r["ratio"], r["versus"] = sound[best_sound] / r["seconds"], best_sound
     for r in out:
@@ -301,7 +308,7 @@ def table(rows: list[dict]) -> tuple[list[str], list[list[str]]]:
     out = []
     for r in rows:
         b = "" if math.isnan(r["build"]) else f"{r['build']:.3f}"
-        ratio = "" if math.isnan(r["ratio"]) else f"{r['ratio']:.2f}x ({r['versus']})"
+        ratio = "" if math.isnan(r["ratio"]) else f"{'at least ' if r.get('bound') else ''}{r['ratio']:.2f}x ({r['versus']})"
         mem = "" if math.isnan(r["mem"]) else f"{r['mem']:.2f}"
         secs = r["note"] if math.isnan(r["seconds"]) else f"{r['seconds']:.3f}"
         err = "" if math.isnan(r["err"]) else f"{r['err']:.1e}"
@@ -345,8 +352,12 @@ def _targets(r: Result, rows: list[dict]) -> None:
         if size is None or x["ours"] is None:
             continue
         if stochastic:
-            r.target(f"stochastic solve >= {5 if size == '1e5' else 10}x faster than Storm's best at {size} ({where})",
-                     x["ratio"], ">=", 5.0 if size == "1e5" else 10.0, unit="x", note=f"Storm's best: {x['versus']}")
+            need = 5.0 if size == "1e5" else 10.0
+            value, note = x["ratio"], f"Storm's best: {x['versus']}"
+            if x.get("bound"):  # a lower bound shows the target met, or measures nothing
+                value, note = (value if value >= need else math.nan), f"{note}: the ratio is at least {x['ratio']:.2f}x"
+            r.target(f"stochastic solve >= {need:g}x faster than Storm's best at {size} ({where})", value, ">=", need,
+                     unit="x", note=note)
             r.target(f"Bellman residual of our J <= 1e-9 ({where})", x["residual"], "<=", 1e-9)
             if size == "1e6":
                 r.target(f"peak memory growth <= 2x the model's arrays ({where})", x["mem"], "<=", 2.0, unit="x")
