@@ -20,7 +20,9 @@ default 0.2). For each size and kind:
   programming only up to ``--storm-lp-max`` states (154 s at 1e4 states here); rational search is left out
   (it refuses double precision). Model building (``SparseMatrixBuilder``, labels, rewards) shown apart.
   Each method runs in a forked process of its own that shares the built model; one still running after
-  ``--storm-timeout`` seconds is stopped (its row reads ``> T s``) and not run on the larger mazes of that slip;
+  ``--storm-timeout`` seconds is stopped (its row reads ``> T s``) and not run on the larger mazes of that slip,
+  seed and wall density. When every method was stopped on a maze, the ratio is the timeout over ours, a lower
+  bound ("at least"): it shows a target met when it reaches it, and otherwise measures nothing;
 * ``mdptoolbox``      -- ``hiive.mdptoolbox.mdp.ValueIteration`` (gamma = 1, reward = -cost, epsilon 1e-6,
   span stopping rule), only up to ``--mdptoolbox-max`` states.
 
@@ -151,7 +153,7 @@ def mdptoolbox_vi(model, repeat: int):
 # ------------------------------------------------------------------- runs
 def rows_for(n_states: int, slip: float, args, seed: int = 0, walls: float = 0.3,
              skips: dict[str, set[str]] | None = None) -> list[dict]:
-    skips = {} if skips is None else skips  # Storm's methods stopped on a smaller maze, per slip
+    skips = {} if skips is None else skips  # Storm's methods stopped on a smaller maze of the same slip, seed and walls
     side = round(math.sqrt(n_states))
     model, t_model = timed(lambda: grid_maze((side, side), wall_density=walls, slip=slip, seed=seed))
     n = model.n_states
@@ -201,7 +203,7 @@ def rows_for(n_states: int, slip: float, args, seed: int = 0, walls: float = 0.3
         mdp, tb = timed(lambda: to_stormpy(model))
         methods = [x for x in STORM_METHODS if not (x[0] == "LINEAR_PROGRAMMING" and n > args.storm_lp_max)]
         prop = stormpy.parse_properties('Rmin=? [F "goal"]')[0]
-        race = storm_race(mdp, prop, repeat, args.storm_timeout, skips.setdefault(f"slip {slip:g}", set()), methods)
+        race = storm_race(mdp, prop, repeat, args.storm_timeout, skips.setdefault(kind, set()), methods)
         for _method, name, _sound in methods:
             if name in race["_Js"]:
                 add(name, race[name], tb, race["_Js"][name], ref)
