@@ -10,7 +10,9 @@ Steps (all on whole arrays, the loops in :mod:`models.solvers._ssp_kernels`):
    first (``decompose=True``, the default). Within a component, the states run
    by hop distance from the terminal set, and within a distance by the model's
    numbering, last first (``level_order``: a model explored forward from its
-   initial state numbers the states nearer its absorbing end later).
+   initial state numbers the states nearer its absorbing end later). The work
+   rows of step 3 are renumbered into components in place, one array at a time
+   (``_Work.permute``), so that the peak is the rows and one array's copy.
 3. **Renumbering**: the allowed rows of the work states copied once into that
    order (only the enabled actions: a PRISM import's many disabled ones cost
    nothing), self loops solved for, so that every sweep reads memory
