@@ -552,9 +552,8 @@ def permute_plan(sptr, wptr, mu, comp, ncomp):
 
     Returns the old position of every new state (``perm``), the new position of every old one (``newpos``),
     each component's first position (``cstart``), every new state's first row (``sptr``) and first entry
-    (``eptr``) and the new ``mu``. The rows' arrays follow one at a time (:func:`permute_entries`,
-    :func:`renumber_entries`, :func:`permute_wptr`, :func:`permute_rows`), and only per-state arrays are
-    made beside them.
+    (``eptr``) and the new ``mu``. The rows' arrays follow one at a time (:func:`permute_blocks`,
+    :func:`renumber_entries`, :func:`permute_wptr`), and only per-state arrays are made beside them.
     """
     k = sptr.size - 1
     cstart = np.zeros(ncomp + 1, dtype=np.int64)
@@ -588,13 +587,16 @@ def permute_plan(sptr, wptr, mu, comp, ncomp):
 
 
 @nb.njit(**_OPTS)
-def permute_entries(a, sptr, wptr, eptr, perm):
-    """An entry array of the work rows (``widx`` or ``wdat``) in the order of :func:`permute_plan`."""
+def permute_blocks(a, ptr, inner, new_ptr, perm):
+    """An array of the work rows in the order of :func:`permute_plan`: each state's block, ``a[inner[ptr[s]] :
+    inner[ptr[s + 1]]]``, written from ``new_ptr[t]`` for its new position ``t``. Entry arrays (``widx``,
+    ``wdat``): ``ptr = sptr``, ``inner = wptr``; row arrays (``wact``, ``wcost``, ``wexit``): ``ptr`` the
+    identity, ``inner = sptr``."""
     out = np.empty(a.size, dtype=a.dtype)
     for t in range(perm.size):
         s = perm[t]
-        f = eptr[t]
-        for e in range(wptr[sptr[s]], wptr[sptr[s + 1]]):
+        f = new_ptr[t]
+        for e in range(inner[ptr[s]], inner[ptr[s + 1]]):
             out[f] = a[e]
             f += 1
     return out
@@ -632,18 +634,6 @@ def permute_wptr(sptr, wptr, sptr2, eptr, perm):
             q += 1
     wptr2[nq] = eptr[-1]
     return wptr2
-
-
-@nb.njit(**_OPTS)
-def permute_rows(a, sptr, sptr2, perm):
-    """A row array of the work rows (``wact``, ``wcost`` or ``wexit``) in the order of :func:`permute_plan`."""
-    out = np.empty(a.size, dtype=a.dtype)
-    for t in range(perm.size):
-        q = sptr[perm[t]]
-        for q2 in range(sptr2[t], sptr2[t + 1]):
-            out[q2] = a[q]
-            q += 1
-    return out
 
 
 @nb.njit(**_OPTS)

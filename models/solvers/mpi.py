@@ -268,14 +268,15 @@ class _Work:
         """
         K = self.K
         perm, newpos, cstart, sptr, eptr, mu = K.permute_plan(self.sptr, self.wptr, mu, comp, ncomp)
-        self.wdat = K.permute_entries(self.wdat, self.sptr, self.wptr, eptr, perm)
-        self.widx = K.permute_entries(self.widx, self.sptr, self.wptr, eptr, perm)
+        self.wdat = K.permute_blocks(self.wdat, self.sptr, self.wptr, eptr, perm)
+        self.widx = K.permute_blocks(self.widx, self.sptr, self.wptr, eptr, perm)
         band = K.renumber_entries(self.widx, newpos, eptr, cstart)
         del newpos
         self.wptr = K.permute_wptr(self.sptr, self.wptr, sptr, eptr, perm)
-        self.wact = K.permute_rows(self.wact, self.sptr, sptr, perm)
-        self.wcost = K.permute_rows(self.wcost, self.sptr, sptr, perm)
-        self.wexit = K.permute_rows(self.wexit, self.sptr, sptr, perm)
+        ident = np.arange(perm.size + 1, dtype=np.int64)
+        self.wact = K.permute_blocks(self.wact, ident, self.sptr, sptr, perm)
+        self.wcost = K.permute_blocks(self.wcost, ident, self.sptr, sptr, perm)
+        self.wexit = K.permute_blocks(self.wexit, ident, self.sptr, sptr, perm)
         self.sptr = sptr
         self.block = _pipeline_block(band)
         return mu, perm, cstart
