@@ -547,6 +547,65 @@ def work_components(sptr, wptr, widx):
 
 
 @nb.njit(**_OPTS)
+def permute_work(sptr, wact, wptr, widx, wdat, wcost, wexit, mu, comp, ncomp):
+    """The work rows renumbered component by component (downstream first, the old order within each), in one
+    pass that copies every array at once (for small work rows; large ones go one array at a time, from
+    :func:`permute_plan`).
+
+    Returns the new ``sptr, wact, wptr, widx, wdat, wcost, wexit, mu``, the old position of every
+    new one (``perm``), each component's first position (``cstart``) and the band, the largest
+    ``|j - s|`` over the entries between two states of one component.
+    """
+    k = sptr.size - 1
+    cstart = np.zeros(ncomp + 1, dtype=np.int64)
+    for s in range(k):
+        cstart[comp[s] + 1] += 1
+    for c in range(ncomp):
+        cstart[c + 1] += cstart[c]
+    fill = cstart[:-1].copy()
+    perm = np.empty(k, dtype=np.int64)
+    newpos = np.empty(k, dtype=np.int32)
+    for s in range(k):
+        t = fill[comp[s]]
+        fill[comp[s]] += 1
+        perm[t] = s
+        newpos[s] = t
+    nq = wact.size
+    sptr2 = np.empty(k + 1, dtype=np.int64)
+    wact2 = np.empty(nq, dtype=np.int32)
+    wptr2 = np.empty(nq + 1, dtype=np.int64)
+    widx2 = np.empty(widx.size, dtype=np.int32)
+    wdat2 = np.empty(wdat.size, dtype=np.float64)
+    wcost2 = np.empty(nq, dtype=np.float64)
+    wexit2 = np.empty(nq, dtype=np.bool_)
+    mu2 = np.empty(k, dtype=np.int64)
+    q2 = 0
+    f2 = 0
+    band = 0
+    for t in range(k):
+        s = perm[t]
+        sptr2[t] = q2
+        lo = cstart[comp[s]]
+        mu2[t] = q2 + (mu[s] - sptr[s])
+        for q in range(sptr[s], sptr[s + 1]):
+            wact2[q2] = wact[q]
+            wcost2[q2] = wcost[q]
+            wexit2[q2] = wexit[q]
+            wptr2[q2] = f2
+            for e in range(wptr[q], wptr[q + 1]):
+                j = newpos[widx[e]]
+                widx2[f2] = j
+                wdat2[f2] = wdat[e]
+                f2 += 1
+                if j >= lo and abs(j - t) > band:
+                    band = abs(j - t)
+            q2 += 1
+    sptr2[k] = q2
+    wptr2[nq] = f2
+    return sptr2, wact2, wptr2, widx2, wdat2, wcost2, wexit2, mu2, perm, cstart, band
+
+
+@nb.njit(**_OPTS)
 def permute_plan(sptr, wptr, mu, comp, ncomp):
     """The work rows' renumbering component by component (downstream first, the old order within each).
 

@@ -11,8 +11,8 @@ Steps (all on whole arrays, the loops in :mod:`models.solvers._ssp_kernels`):
    by hop distance from the terminal set, and within a distance by the model's
    numbering, last first (``level_order``: a model explored forward from its
    initial state numbers the states nearer its absorbing end later). The work
-   rows of step 3 are renumbered into components in place, one array at a time
-   (``_Work.permute``), so that the peak is the rows and one array's copy.
+   rows of step 3 are renumbered into components in place, large ones one array
+   at a time (``_Work.permute``), so that the peak is the rows and one array's copy.
 3. **Renumbering**: the allowed rows of the work states copied once into that
    order (only the enabled actions: a PRISM import's many disabled ones cost
    nothing), self loops solved for, so that every sweep reads memory
@@ -124,6 +124,10 @@ LU_MAX_STATES = 500_000
 LINEAR_SOLVES = ("auto", "sweeps", "lu")
 #: An undiscounted model's ``disc`` / ``leave`` (one compiled specialisation of each kernel for both kinds).
 _NO_FLOAT, _NO_BOOL, _NO_INT = np.empty(0), np.empty(0, dtype=np.bool_), np.empty(0, dtype=np.int32)
+#: Work rows of at most this many bytes are renumbered into components in one pass, larger ones one array at a time
+#: (:meth:`_Work.permute`). Measured on csma2-2 at lambda 1000 (30,135 states, 30,111 components): one pass 0.46 ms,
+#: one array at a time 1.0 ms, of a 3 ms solve; at 1e6 states the peak memory is what counts.
+_PERMUTE_ONE_PASS = 1 << 26
 #: The row-grouped layout of each live model with disabled actions (:func:`_grouped`), kept for its later solves.
 _GROUPED: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -263,10 +267,18 @@ class _Work:
         """The rows renumbered component by component in place (:func:`~models.solvers._ssp_kernels.permute_plan`);
         returns the new ``mu``, the old position of every new state and each component's first position.
 
-        One array is copied at a time and its old one freed: a perfect 1e6-state maze decomposes, and a copy of all
-        the work rows beside the old ones took its peak memory to 2.3-2.8 times the model's arrays.
+        Rows of more than :data:`_PERMUTE_ONE_PASS` bytes are copied one array at a time, each old one freed before
+        the next is copied: a perfect 1e6-state maze decomposes, and a copy of all its work rows beside the old ones
+        took its peak memory to 2.3-2.8 times the model's arrays. Smaller ones are copied in one pass.
         """
         K = self.K
+        rows = ("sptr", "wact", "wptr", "widx", "wdat", "wcost", "wexit")
+        if sum(getattr(self, a).nbytes for a in rows) <= _PERMUTE_ONE_PASS:
+            *new, mu, perm, cstart, band = K.permute_work(*(getattr(self, a) for a in rows), mu, comp, ncomp)
+            for a, x in zip(rows, new):
+                setattr(self, a, x)
+            self.block = _pipeline_block(band)
+            return mu, perm, cstart
         perm, newpos, cstart, sptr, eptr, mu = K.permute_plan(self.sptr, self.wptr, mu, comp, ncomp)
         self.wdat = K.permute_blocks(self.wdat, self.sptr, self.wptr, eptr, perm)
         self.widx = K.permute_blocks(self.widx, self.sptr, self.wptr, eptr, perm)

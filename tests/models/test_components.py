@@ -364,10 +364,11 @@ def test_prob1e_searches_again_only_when_a_dropped_row_found_its_state():
 
 @settings(max_examples=60, deadline=None, derandomize=True)
 @given(seed=st.integers(0, 2**31 - 1), n=st.integers(2, 80), m=st.integers(1, 3), zero=st.sampled_from([0.0, 0.3]),
-       ell=st.booleans())
-def test_the_rows_renumbered_in_place_are_the_same_rows_component_by_component(seed, n, m, zero, ell):
-    # _Work.permute copies one array at a time; the result must be the old rows, state by state, renumbered so that
-    # each component is contiguous and every entry stays in its own component or steps to an earlier one.
+       ell=st.booleans(), one_pass=st.booleans())
+def test_the_rows_renumbered_in_place_are_the_same_rows_component_by_component(seed, n, m, zero, ell, one_pass):
+    # _Work.permute copies small rows in one pass and large ones one array at a time (both paths: the size limit set
+    # to 0 or to every size); the result must be the old rows, state by state, renumbered so that each component is
+    # contiguous and every entry stays in its own component or steps to an earlier one.
     from models.solvers import _ssp_kernels as K
     from models.solvers import mpi
     from models.solvers._core import positive_P
@@ -386,12 +387,13 @@ def test_the_rows_renumbered_in_place_are_the_same_rows_component_by_component(s
     old = {a: getattr(work, a).copy() for a in ("sptr", "wact", "wptr", "widx", "wdat", "wcost", "wexit")}
     mu0 = mu.copy()
     assert (work.width > 0) == (ell and work.widx.size > 0)
-    block = mpi._pipeline_block
+    block, limit = mpi._pipeline_block, mpi._PERMUTE_ONE_PASS
     try:
         mpi._pipeline_block = int  # the block is the band itself: checked below
+        mpi._PERMUTE_ONE_PASS = 2**62 if one_pass else 0
         mu2, perm, cstart = work.permute(mu, comp, ncomp)
     finally:
-        mpi._pipeline_block = block
+        mpi._pipeline_block, mpi._PERMUTE_ONE_PASS = block, limit
     assert np.array_equal(np.sort(perm), np.arange(k))
     newpos = np.empty(k, dtype=np.int64)
     newpos[perm] = np.arange(k)
