@@ -547,16 +547,10 @@ def work_components(sptr, wptr, widx):
 
 
 @nb.njit(**_OPTS)
-def permute_work(sptr, wact, wptr, widx, wdat, wcost, wexit, mu, comp, ncomp):
-    """The work rows renumbered component by component (downstream first, the old order within each), in one
-    pass that copies every array at once (for small work rows; large ones go one array at a time, from
-    :func:`permute_plan`).
-
-    Returns the new ``sptr, wact, wptr, widx, wdat, wcost, wexit, mu``, the old position of every
-    new one (``perm``), each component's first position (``cstart``) and the band, the largest
-    ``|j - s|`` over the entries between two states of one component.
-    """
-    k = sptr.size - 1
+def _component_positions(comp, ncomp):
+    """Each component's first position (``cstart``), the old position of every new state (``perm``) and the new
+    position of every old one (``newpos``): components contiguous in their order, the old order within each."""
+    k = comp.size
     cstart = np.zeros(ncomp + 1, dtype=np.int64)
     for s in range(k):
         cstart[comp[s] + 1] += 1
@@ -570,6 +564,21 @@ def permute_work(sptr, wact, wptr, widx, wdat, wcost, wexit, mu, comp, ncomp):
         fill[comp[s]] += 1
         perm[t] = s
         newpos[s] = t
+    return cstart, perm, newpos
+
+
+@nb.njit(**_OPTS)
+def permute_work(sptr, wact, wptr, widx, wdat, wcost, wexit, mu, comp, ncomp):
+    """The work rows renumbered component by component (downstream first, the old order within each), in one
+    pass that copies every array at once (for small work rows; large ones go one array at a time, from
+    :func:`permute_plan`).
+
+    Returns the new ``sptr, wact, wptr, widx, wdat, wcost, wexit, mu``, the old position of every
+    new one (``perm``), each component's first position (``cstart``) and the band, the largest
+    ``|j - s|`` over the entries between two states of one component.
+    """
+    k = sptr.size - 1
+    cstart, perm, newpos = _component_positions(comp, ncomp)
     nq = wact.size
     sptr2 = np.empty(k + 1, dtype=np.int64)
     wact2 = np.empty(nq, dtype=np.int32)
@@ -615,19 +624,7 @@ def permute_plan(sptr, wptr, mu, comp, ncomp):
     :func:`renumber_entries`, :func:`permute_wptr`), and only per-state arrays are made beside them.
     """
     k = sptr.size - 1
-    cstart = np.zeros(ncomp + 1, dtype=np.int64)
-    for s in range(k):
-        cstart[comp[s] + 1] += 1
-    for c in range(ncomp):
-        cstart[c + 1] += cstart[c]
-    fill = cstart[:-1].copy()
-    perm = np.empty(k, dtype=np.int64)
-    newpos = np.empty(k, dtype=np.int32)
-    for s in range(k):
-        t = fill[comp[s]]
-        fill[comp[s]] += 1
-        perm[t] = s
-        newpos[s] = t
+    cstart, perm, newpos = _component_positions(comp, ncomp)
     sptr2 = np.empty(k + 1, dtype=np.int64)
     eptr = np.empty(k + 1, dtype=np.int64)
     mu2 = np.empty(k, dtype=np.int64)
